@@ -1,0 +1,13 @@
+name: arm2
+description: The paper's second arm - longer links and 3x the density of arm1, so about 3x the inertia
+link_lengths: [0.13, 0.12]
+fingertip_offset: 0.01
+link_radius: 0.01
+density: 3000.0
+armature: 0.002
+damping: 0.005
+gear: 0.5
+joint_range: [-3.0, 3.0]
+timestep: 0.01
+frame_skip: 2
+integrator: RK4

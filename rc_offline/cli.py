@@ -1,0 +1,58 @@
+"""``rc-offline`` command line: parse and dispatch only.
+
+Each domain module contributes its subcommands through ``add_commands(subparsers)``; a
+handler returns an exit code. User errors (:class:`RcOfflineError`) print one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from rc_offline.errors import RcOfflineError
+
+# Modules that contribute subcommands; each has add_commands(subparsers).
+COMMAND_MODULES = (
+    "rc_offline.data.commands",
+    "rc_offline.transfer.commands",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rc_offline import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="rc-offline",
+        description="Transfer robot policies across robots and tasks by reward compensation.")
+    parser.add_argument("--version", action="version", version=f"rc-offline {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name != name:  # a real missing dependency, not a module still to be written
+                raise
+            continue
+        module.add_commands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "handler", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.handler(args) or 0)
+    except RcOfflineError as err:
+        print(f"rc-offline {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rc-offline {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

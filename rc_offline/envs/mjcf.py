@@ -1,0 +1,80 @@
+"""Generate the MJCF of a reacher world from a robot card.
+
+With the ``reacher-v5`` card the output is element-for-element Gymnasium's ``reacher.xml``
+(same defaults, bodies, joints, actuators), which is what makes trajectories identical.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+
+from rc_offline.cards import RobotCard
+
+# Gymnasium's arena is a 0.3 m box; longer arms get a larger one so the walls never touch them.
+_GYM_ARENA = 0.3
+
+
+def _arena_half_size(robot: RobotCard) -> float:
+    return max(_GYM_ARENA, round(robot.reach + robot.link_radius + 0.05, 3))
+
+
+def robot_mjcf(robot: RobotCard) -> str:
+    """The MJCF text of ``robot`` with a movable goal ('target') body."""
+    l0, l1 = robot.link_lengths
+    tip = l1 + robot.fingertip_offset
+    r = robot.link_radius
+    a = _arena_half_size(robot)
+    lo, hi = robot.joint_range
+    goal_range = a - 0.03
+    return f"""<mujoco model="reacher-{robot.name}">
+  <compiler angle="radian" inertiafromgeom="true"/>
+  <default>
+    <joint armature="{robot.armature!r}" damping="{robot.damping!r}" limited="true"/>
+    <geom contype="0" friction="1 0.1 0.1" rgba="0.7 0.7 0 1"/>
+  </default>
+  <option gravity="0 0 -9.81" integrator="{robot.integrator}" timestep="{robot.timestep!r}"/>
+  <worldbody>
+    <geom conaffinity="0" contype="0" name="ground" pos="0 0 0" rgba="0.9 0.9 0.9 1" size="1 1 10" type="plane"/>
+    <geom conaffinity="0" fromto="-{a} -{a} .01 {a} -{a} .01" name="sideS" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
+    <geom conaffinity="0" fromto="{a} -{a} .01 {a} {a} .01" name="sideE" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
+    <geom conaffinity="0" fromto="-{a} {a} .01 {a} {a} .01" name="sideN" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
+    <geom conaffinity="0" fromto="-{a} -{a} .01 -{a} {a} .01" name="sideW" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
+    <geom conaffinity="0" contype="0" fromto="0 0 0 0 0 0.02" name="root" rgba="0.9 0.4 0.6 1" size="{r * 1.1!r}" type="cylinder"/>
+    <body name="body0" pos="0 0 .01">
+      <geom fromto="0 0 0 {l0!r} 0 0" name="link0" rgba="0.0 0.4 0.6 1" size="{r!r}" type="capsule" density="{robot.density!r}"/>
+      <joint axis="0 0 1" limited="false" name="joint0" pos="0 0 0" type="hinge"/>
+      <body name="body1" pos="{l0!r} 0 0">
+        <joint axis="0 0 1" limited="true" name="joint1" pos="0 0 0" range="{lo!r} {hi!r}" type="hinge"/>
+        <geom fromto="0 0 0 {l1!r} 0 0" name="link1" rgba="0.0 0.4 0.6 1" size="{r!r}" type="capsule" density="{robot.density!r}"/>
+        <body name="fingertip" pos="{tip!r} 0 0">
+          <geom contype="0" name="fingertip" pos="0 0 0" rgba="0.0 0.8 0.6 1" size="{r!r}" type="sphere" density="{robot.density!r}"/>
+        </body>
+      </body>
+    </body>
+    <body name="target" pos=".1 -.1 .01">
+      <joint armature="0" axis="1 0 0" damping="0" limited="true" name="target_x" pos="0 0 0" range="-{goal_range} {goal_range}" ref=".1" stiffness="0" type="slide"/>
+      <joint armature="0" axis="0 1 0" damping="0" limited="true" name="target_y" pos="0 0 0" range="-{goal_range} {goal_range}" ref="-.1" stiffness="0" type="slide"/>
+      <geom conaffinity="0" contype="0" name="target" pos="0 0 0" rgba="0.9 0.2 0.2 1" size=".009" type="sphere"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor ctrllimited="true" ctrlrange="-1.0 1.0" gear="{robot.gear!r}" joint="joint0"/>
+    <motor ctrllimited="true" ctrlrange="-1.0 1.0" gear="{robot.gear!r}" joint="joint1"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def build_model(robot: RobotCard) -> mujoco.MjModel:
+    """Compile the MJCF of ``robot``."""
+    return mujoco.MjModel.from_xml_string(robot_mjcf(robot))
+
+
+def capsule_volume(radius: float, length: float) -> float:
+    return math.pi * radius**2 * length + 4.0 / 3.0 * math.pi * radius**3
+
+
+def sphere_volume(radius: float) -> float:
+    return 4.0 / 3.0 * math.pi * radius**3

@@ -1,0 +1,152 @@
+"""Reacher worlds: a (robot card, task card) pair as a Gymnasium env, and a batched stepper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from rc_offline.cards import RobotCard, TaskCard, load_robot, load_task
+from rc_offline.envs.mjcf import build_model
+from rc_offline.envs.tasks import ACTION_DIM, OBS_DIM, distance, sample_goal, task_reward
+
+EPISODE_STEPS = 50
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What identifies a world; cards are resolved once."""
+
+    robot: RobotCard
+    task: TaskCard
+
+    @classmethod
+    def of(cls, robot: str | RobotCard, task: str | TaskCard) -> WorldSpec:
+        return cls(load_robot(robot), load_task(task))
+
+    @property
+    def name(self) -> str:
+        return f"{self.robot.name}/{self.task.name}"
+
+
+def initial_state(model: mujoco.MjModel, task: TaskCard,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """qpos, qvel at reset, drawn in Reacher-v5's order so a shared seed gives a shared start."""
+    qpos = rng.uniform(low=-0.1, high=0.1, size=model.nq) + model.qpos0
+    qpos[-2:] = sample_goal(task, rng)
+    qvel = rng.uniform(low=-0.005, high=0.005, size=model.nv)
+    qvel[-2:] = 0.0
+    return qpos, qvel
+
+
+def observe(data: mujoco.MjData, fingertip: int, target: int) -> np.ndarray:
+    theta = data.qpos[:2]
+    vec = data.xipos[fingertip] - data.xipos[target]
+    return np.concatenate([np.cos(theta), np.sin(theta), data.qpos[2:], data.qvel[:2], vec[:2]])
+
+
+class ReacherWorld(gym.Env):
+    """One world; ``reacher-v5`` × ``reacher-v5`` steps exactly like Gymnasium's Reacher-v5.
+
+    Episodes are truncated (never terminated) after ``episode_steps`` steps, as in Reacher-v5.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, robot: str | RobotCard = "arm1", task: str | TaskCard = "euclid",
+                 episode_steps: int = EPISODE_STEPS):
+        self.spec_ = WorldSpec.of(robot, task)
+        self.robot, self.task = self.spec_.robot, self.spec_.task
+        self.model = build_model(self.robot)
+        self.data = mujoco.MjData(self.model)
+        self._tip = self.model.body("fingertip").id
+        self._target = self.model.body("target").id
+        self.episode_steps = episode_steps
+        self.dt = self.robot.control_dt
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self._t = 0
+        self._obs = np.zeros(OBS_DIM)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        qpos, qvel = initial_state(self.model, self.task, self.np_random)
+        if options and "goal" in options:
+            qpos[-2:] = options["goal"]
+        self.set_state(qpos, qvel)
+        self._t = 0
+        return self._obs.copy(), {}
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        self.data.time = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self._obs = observe(self.data, self._tip, self._target)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        obs = self._obs
+        self.data.ctrl[:] = action
+        mujoco.mj_step(self.model, self.data, nstep=self.robot.frame_skip)
+        mujoco.mj_rnePostConstraint(self.model, self.data)
+        self._obs = observe(self.data, self._tip, self._target)
+        self._t += 1
+        reward = float(task_reward(self.task, obs, action, self._obs))
+        info = {"distance": float(distance(self.task, self._obs))}
+        return self._obs.copy(), reward, False, self._t >= self.episode_steps, info
+
+
+class BatchedWorlds:
+    """N copies of one world stepped together; world i equals ``ReacherWorld`` reset with
+    ``seeds[i]``, bit for bit.
+
+    A tight loop over N ``MjData``: ``mujoco.rollout`` is no faster per step here (the
+    physics, 4 RK4 stages x 2 substeps, is ~16 us of the step), and after ``mj_step`` the
+    fingertip position Reacher-v5 observes comes from the last RK4 stage, which only the
+    ``MjData`` itself holds.
+    """
+
+    def __init__(self, robot: str | RobotCard, task: str | TaskCard, n: int,
+                 episode_steps: int = EPISODE_STEPS):
+        self.spec_ = WorldSpec.of(robot, task)
+        self.robot, self.task = self.spec_.robot, self.spec_.task
+        self.model = build_model(self.robot)
+        self.n = n
+        self.episode_steps = episode_steps
+        self.datas = [mujoco.MjData(self.model) for _ in range(n)]
+        self._tip = self.model.body("fingertip").id
+        self._target = self.model.body("target").id
+        self._obs = np.zeros((n, OBS_DIM))
+        self._t = 0
+
+    def reset(self, seeds: list[int] | np.ndarray) -> np.ndarray:
+        if len(seeds) != self.n:
+            raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
+        for i, (data, seed) in enumerate(zip(self.datas, seeds, strict=True)):
+            qpos, qvel = initial_state(self.model, self.task, np.random.default_rng(int(seed)))
+            data.qpos[:], data.qvel[:], data.time = qpos, qvel, 0.0
+            mujoco.mj_forward(self.model, data)
+            self._obs[i] = observe(data, self._tip, self._target)
+        self._t = 0
+        return self._obs.copy()
+
+    def step(self, actions: np.ndarray):
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.n, ACTION_DIM)
+        obs = self._obs.copy()
+        model, nstep, tip, target = self.model, self.robot.frame_skip, self._tip, self._target
+        for i, data in enumerate(self.datas):
+            data.ctrl[:] = actions[i]
+            mujoco.mj_step(model, data, nstep=nstep)
+            self._obs[i] = observe(data, tip, target)
+        self._t += 1
+        reward = task_reward(self.task, obs, actions, self._obs)
+        truncated = np.full(self.n, self._t >= self.episode_steps)
+        return self._obs.copy(), reward, np.zeros(self.n, bool), truncated
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Exact qpos[:2], qvel[:2] of every world (observations only hold cos/sin)."""
+        return (np.stack([d.qpos[:2] for d in self.datas]),
+                np.stack([d.qvel[:2] for d in self.datas]))
