@@ -120,6 +120,9 @@ class BatchedWorlds:
         self._tip = self.model.body("fingertip").id
         self._target = self.model.body("target").id
         self._obs = np.zeros((n, OBS_DIM))
+        self._qpos = np.zeros((n, self.model.nq))
+        self._qvel = np.zeros((n, 2))
+        self._vec = np.zeros((n, 2))
         self._t = 0
 
     def reset(self, seeds: list[int] | np.ndarray) -> np.ndarray:
@@ -137,10 +140,16 @@ class BatchedWorlds:
         actions = np.asarray(actions, dtype=np.float64).reshape(self.n, ACTION_DIM)
         obs = self._obs.copy()
         model, nstep, tip, target = self.model, self.robot.frame_skip, self._tip, self._target
+        qpos, qvel, vec = self._qpos, self._qvel, self._vec
         for i, data in enumerate(self.datas):
             data.ctrl[:] = actions[i]
             mujoco.mj_step(model, data, nstep=nstep)
-            self._obs[i] = observe(data, tip, target)
+            qpos[i] = data.qpos
+            qvel[i] = data.qvel[:2]
+            vec[i] = data.xipos[tip, :2] - data.xipos[target, :2]
+        # the same arithmetic as observe(), vectorised over worlds
+        theta = qpos[:, :2]
+        self._obs = np.concatenate([np.cos(theta), np.sin(theta), qpos[:, 2:], qvel, vec], axis=1)
         self._t += 1
         reward = task_reward(self.task, obs, actions, self._obs)
         truncated = np.full(self.n, self._t >= self.episode_steps)

@@ -1,0 +1,36 @@
+# Two commands on a fresh machine: `make demo` (the main job on built-in defaults) and
+# `make test`. Both build .venv with python3.12 when it is missing or older than the
+# dependency files.
+PYTHON ?= python3.12
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export HF_HUB_OFFLINE ?= 1
+export PYTHONUNBUFFERED := 1
+
+.PHONY: venv demo test lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev]"
+	@touch $(STAMP)
+
+# The main job: transfer arm1/euclid -> arm2/manhattan (V5a) with a 1k-step target budget.
+demo: $(STAMP)
+	$(BIN)/rc-offline transfer --budget 1k --out runs/demo --overwrite
+
+test: $(STAMP)
+	$(BIN)/ruff check rc_offline tests benchmarks
+	$(BIN)/python -m pytest tests -q -p no:cacheprovider
+
+lint: $(STAMP)
+	$(BIN)/ruff check rc_offline tests benchmarks
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_envs.py
+
+clean:
+	rm -rf $(VENV) runs reports .pytest_cache .ruff_cache

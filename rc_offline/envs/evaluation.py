@@ -1,0 +1,98 @@
+"""Evaluation on a fixed set of goals and initial states (SPEC §7).
+
+Normalised score = 100 (R - R_0) / (R_expert - R_0), with R_0 the better of uniform random
+and zero-torque actions: a random floor alone is gameable (doing nothing scores ~78 on
+Reacher-v5). Evaluation episodes never enter a buffer and never count against a budget.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from rc_offline.cards import RobotCard, TaskCard, load_robot, load_task
+from rc_offline.envs.policies import Policy, RandomPolicy, ZeroPolicy, make_policy
+from rc_offline.envs.tasks import distance
+from rc_offline.envs.world import BatchedWorlds
+
+EVAL_SEED = 9_000_000  # evaluation seeds: disjoint from collection and calibration seeds
+EVAL_EPISODES = 50
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    mean_return: float
+    std_return: float
+    success_rate: float
+    final_distance: float
+    episodes: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def evaluate(policy: Policy, robot: str | RobotCard, task: str | TaskCard,
+             episodes: int = EVAL_EPISODES) -> EvalResult:
+    """Mean undiscounted return and success rate of ``policy`` on the fixed evaluation set."""
+    robot, task = load_robot(robot), load_task(task)
+    worlds = BatchedWorlds(robot, task, episodes)
+    obs = worlds.reset(np.arange(EVAL_SEED, EVAL_SEED + episodes))
+    policy.reset(obs, np.random.default_rng(EVAL_SEED))
+    returns = np.zeros(episodes)
+    for _ in range(worlds.episode_steps):
+        obs, reward, _, _ = worlds.step(np.clip(policy.act(obs), -1.0, 1.0))
+        returns += reward
+    final = distance(task, obs)
+    return EvalResult(float(returns.mean()), float(returns.std()),
+                      float((final <= task.success_threshold).mean()), float(final.mean()),
+                      episodes)
+
+
+@dataclass(frozen=True)
+class References:
+    """Returns of the reference policies on a world's evaluation set."""
+
+    expert: float
+    random: float
+    zero: float
+
+    @property
+    def floor(self) -> float:
+        return max(self.random, self.zero)
+
+    def score(self, mean_return: float) -> float:
+        return 100.0 * (mean_return - self.floor) / (self.expert - self.floor)
+
+
+@functools.cache
+def _references(robot: RobotCard, task: TaskCard, episodes: int) -> References:
+    def ret(policy: Policy) -> float:
+        return evaluate(policy, robot, task, episodes).mean_return
+
+    return References(expert=ret(make_policy("expert", robot, task)),
+                      random=ret(RandomPolicy()), zero=ret(ZeroPolicy()))
+
+
+def references(robot: str | RobotCard, task: str | TaskCard,
+               episodes: int = EVAL_EPISODES) -> References:
+    return _references(load_robot(robot), load_task(task), episodes)
+
+
+def normalised_score(mean_return: float, robot: str | RobotCard, task: str | TaskCard,
+                     episodes: int = EVAL_EPISODES) -> float:
+    return references(robot, task, episodes).score(mean_return)
+
+
+class ActorPolicy:
+    """Adapts a learner's ``act(obs, deterministic)`` to the Policy protocol."""
+
+    def __init__(self, act, deterministic: bool = True):
+        self._act, self.deterministic = act, deterministic
+
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self._act(obs, deterministic=self.deterministic)

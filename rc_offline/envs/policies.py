@@ -1,0 +1,233 @@
+"""Behaviour policies acting on batches of observations.
+
+A policy sees only observations (the shared 10-dim layout); model-based policies carry
+their *own* robot's MuJoCo model, which is what makes an expert built for one robot lose on
+another: that loss is the dynamics gap the project closes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Protocol
+
+import mujoco
+import numpy as np
+
+from rc_offline.cards import RobotCard, TaskCard, load_robot, load_task
+from rc_offline.envs.mjcf import build_model
+from rc_offline.envs.tasks import GOAL, joint_state
+
+
+class Policy(Protocol):
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        """Start an episode in each of ``len(obs)`` worlds."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions in [-1, 1], shape (N, 2)."""
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+class RandomPolicy:
+    def __init__(self, rng: np.random.Generator | None = None):
+        self.rng = rng or np.random.default_rng(0)
+
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, size=(len(obs), 2))
+
+
+class ZeroPolicy:
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.zeros((len(obs), 2))
+
+
+class ComputedTorque:
+    """Inverse dynamics of one robot: torques that produce joint accelerations ``qdd``.
+
+    Uses ``mj_inverse`` on the robot's own compiled model, so armature, damping, link
+    inertia and gear all enter exactly as MuJoCo simulates them.
+    """
+
+    def __init__(self, robot: RobotCard):
+        self.model = build_model(robot)
+        self.data = mujoco.MjData(self.model)
+        self.gear = float(self.model.actuator_gear[0, 0])
+        self.l0 = float(self.model.body_pos[self.model.body("body1").id][0])
+        self.l1 = float(self.model.body_pos[self.model.body("fingertip").id][0])
+        self.q1_range = tuple(self.model.jnt_range[self.model.joint("joint1").id])
+
+    def controls(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        out = np.empty_like(qdd)
+        d = self.data
+        for i in range(len(q)):
+            d.qpos[:2], d.qvel[:2], d.qacc[:2] = q[i], qd[i], qdd[i]
+            d.qvel[2:], d.qacc[2:] = 0.0, 0.0
+            mujoco.mj_inverse(self.model, d)
+            out[i] = d.qfrc_inverse[:2] / self.gear
+        return np.clip(out, -1.0, 1.0)
+
+    def inverse_kinematics(self, point: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Joint angles putting the fingertip at ``point`` (clamped to the reachable annulus),
+        choosing the elbow branch closest to the current angles ``q``."""
+        l0, l1 = self.l0, self.l1
+        dist = np.clip(np.linalg.norm(point, axis=-1), abs(l0 - l1) + 1e-6, l0 + l1 - 1e-6)
+        cos_elbow = np.clip((dist**2 - l0**2 - l1**2) / (2 * l0 * l1), -1.0, 1.0)
+        heading = np.arctan2(point[:, 1], point[:, 0])
+        branches = []
+        for sign in (1.0, -1.0):
+            q1 = sign * np.arccos(cos_elbow)
+            q0 = heading - np.arctan2(l1 * np.sin(q1), l0 + l1 * np.cos(q1))
+            branches.append(np.stack([q0, q1], axis=-1))
+        lo, hi = self.q1_range
+        costs = [np.abs(_wrap(b - q)).sum(-1) + 100.0 * ((b[:, 1] < lo) | (b[:, 1] > hi))
+                 for b in branches]
+        return np.where((costs[1] < costs[0])[:, None], branches[1], branches[0])
+
+
+class ExpertPolicy:
+    """Model-based expert: IK to the goal, then computed-torque PD control.
+
+    The PD gains put the closed loop at natural frequency ``omega`` (critically damped);
+    saturating torques are clipped, which the damping term tolerates without overshoot.
+    """
+
+    def __init__(self, robot: str | RobotCard, omega: float = 25.0):
+        self.ct = ComputedTorque(load_robot(robot))
+        self.kp, self.kd = omega**2, 2.0 * omega
+
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        q, qd = joint_state(obs)
+        q_goal = self.ct.inverse_kinematics(obs[:, GOAL], q)
+        qdd = self.kp * _wrap(q_goal - q) - self.kd * qd
+        return self.ct.controls(q, qd, qdd)
+
+
+class NoisyExpertPolicy:
+    """The expert with Gaussian action noise: medium-quality data."""
+
+    def __init__(self, robot: str | RobotCard, noise_std: float = 0.5):
+        self.expert = ExpertPolicy(robot)
+        self.noise_std = noise_std
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        noise = self.rng.normal(0.0, self.noise_std, size=(len(obs), 2))
+        return np.clip(self.expert.act(obs) + noise, -1.0, 1.0)
+
+
+class HumanLikePolicy:
+    """Human-like reaches: a reaction delay, a minimum-jerk Cartesian path to an imperfect
+    endpoint, tracked by computed torque with physiological tremor (8-12 Hz) and noise."""
+
+    def __init__(self, robot: str | RobotCard = "human", omega: float = 20.0,
+                 dt: float | None = None):
+        card = load_robot(robot)
+        self.ct = ComputedTorque(card)
+        self.kp, self.kd = omega**2, 2.0 * omega
+        self.dt = dt or card.control_dt
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
+        n = len(obs)
+        self.rng = rng
+        q, _ = joint_state(obs)
+        tip = obs[:, 8:10] + obs[:, GOAL]
+        self.t = 0
+        self.start = tip
+        self.end = obs[:, GOAL] + rng.normal(0.0, 0.008, size=(n, 2))  # imperfect endpoint
+        self.delay = rng.integers(3, 7, size=n)  # reaction time 60-140 ms
+        self.duration = rng.uniform(0.35, 0.6, size=n)
+        self.tremor_hz = rng.uniform(8.0, 12.0, size=(n, 1))
+        self.tremor_phase = rng.uniform(0, 2 * math.pi, size=(n, 2))
+        self.hold = q
+
+    def _min_jerk(self, tau: np.ndarray) -> np.ndarray:
+        tau = np.clip(tau, 0.0, 1.0)[:, None]
+        return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        q, qd = joint_state(obs)
+        elapsed = self.t * self.dt - self.delay * self.dt
+        s_now = self._min_jerk(elapsed / self.duration)
+        s_next = self._min_jerk((elapsed + self.dt) / self.duration)
+        waypoint = self.start + s_now * (self.end - self.start)
+        ahead = self.start + s_next * (self.end - self.start)
+        q_ref = self.ct.inverse_kinematics(waypoint, q)
+        qd_ref = _wrap(self.ct.inverse_kinematics(ahead, q_ref) - q_ref) / self.dt
+        waiting = (elapsed < 0)[:, None]
+        q_ref = np.where(waiting, self.hold, q_ref)
+        qd_ref = np.where(waiting, 0.0, qd_ref)
+        qdd = self.kp * _wrap(q_ref - q) + self.kd * (qd_ref - qd)
+        u = self.ct.controls(q, qd, qdd)
+        time = self.t * self.dt
+        tremor = 0.06 * np.sin(2 * math.pi * self.tremor_hz * time + self.tremor_phase)
+        self.t += 1
+        return np.clip(u + tremor + self.rng.normal(0.0, 0.03, size=u.shape), -1.0, 1.0)
+
+
+BEHAVIOUR_POLICIES = ("expert", "noisy-expert", "mixed", "random", "zero", "human-like")
+
+# `mixed` (the default source data, like D4RL's medium-replay): per episode, this share of
+# each behaviour policy.
+MIXTURE = {"expert": 0.4, "noisy-expert": 0.4, "random": 0.2}
+
+
+# Candidate closed-loop frequencies for the expert; the best on calibration episodes wins,
+# because the best speed depends on the task's control-cost weight (Reacher-v5's is 1).
+EXPERT_OMEGAS = (6.0, 10.0, 15.0, 25.0, 35.0)
+CALIBRATION_SEED = 7_000_000
+
+
+@functools.cache
+def tuned_omega(robot: RobotCard, task: TaskCard) -> float:
+    """The expert gain with the best mean return on 16 calibration episodes of the world
+    (seeds disjoint from evaluation and collection seeds)."""
+    from rc_offline.envs.world import BatchedWorlds
+
+    best, best_return = EXPERT_OMEGAS[0], -np.inf
+    for omega in EXPERT_OMEGAS:
+        worlds = BatchedWorlds(robot, task, 16)
+        obs = worlds.reset(np.arange(CALIBRATION_SEED, CALIBRATION_SEED + 16))
+        policy, total = ExpertPolicy(robot, omega=omega), 0.0
+        for _ in range(worlds.episode_steps):
+            obs, reward, _, _ = worlds.step(policy.act(obs))
+            total += float(reward.sum())
+        if total > best_return:
+            best, best_return = omega, total
+    return best
+
+
+def make_policy(name: str, robot: str | RobotCard, task: str | TaskCard = "euclid") -> Policy:
+    """A single (non-mixture) behaviour policy by name, built on ``robot``'s own model
+    (the expert's gain tuned for ``task``)."""
+    robot, task = load_robot(robot), load_task(task)
+    if name == "expert":
+        return ExpertPolicy(robot, omega=tuned_omega(robot, task))
+    if name == "noisy-expert":
+        policy = NoisyExpertPolicy(robot)
+        policy.expert = ExpertPolicy(robot, omega=tuned_omega(robot, task))
+        return policy
+    if name == "random":
+        return RandomPolicy()
+    if name == "zero":
+        return ZeroPolicy()
+    if name == "human-like":
+        return HumanLikePolicy(robot)
+    from rc_offline.errors import RcOfflineError, suggest
+
+    raise RcOfflineError(f"unknown policy {name!r}: {suggest(name, list(BEHAVIOUR_POLICIES))}")
