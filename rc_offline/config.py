@@ -12,13 +12,12 @@ import math
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import yaml
 
 from rc_offline.errors import RcOfflineError
 
-T = TypeVar("T")
 
 
 def spec(doc: str, default: Any = dataclasses.MISSING, *, min: float | None = None,
@@ -110,7 +109,7 @@ def _check_bounds(value: Any, meta: dict, where: str) -> None:
             raise RcOfflineError(f"{where} must be <= {hi}, got {v!r}")
 
 
-def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
+def _build[T](cls: type[T], data: dict[str, Any], where: str) -> T:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     hints = typing.get_type_hints(cls)
     unknown = sorted(set(map(str, data)) - set(fields))
@@ -139,7 +138,7 @@ def _build(cls: type[T], data: dict[str, Any], where: str) -> T:
     return obj
 
 
-def from_mapping(cls: type[T], data: dict[str, Any], source: str | Path) -> T:
+def from_mapping[T](cls: type[T], data: dict[str, Any], source: str | Path) -> T:
     """Build and validate ``cls`` from a mapping read from ``source`` (a path, for errors)."""
     return _build(cls, data, str(source))
 
