@@ -19,7 +19,6 @@ import yaml
 from rc_offline.errors import RcOfflineError
 
 
-
 def spec(doc: str, default: Any = dataclasses.MISSING, *, min: float | None = None,
          max: float | None = None, strict_min: bool = False, choices: tuple | None = None,
          length: int | None = None) -> Any:
