@@ -79,3 +79,22 @@ def joint_state(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Joint angles and velocities recovered from observations."""
     q = np.arctan2(obs[..., 2:4], obs[..., 0:2])
     return q, obs[..., 6:8]
+
+
+def sample_goals_torch(task: TaskCard, n: int, generator, device=None):
+    """``n`` goals from the task's region as a float32 tensor, on the learner's device (used
+    to relabel source batches each update, so it must be vectorised)."""
+    import torch
+
+    g = task.goals
+    if g.sampler == "gymnasium-disc":  # uniform in the disc, like the rejection sampler
+        u = torch.rand(n, generator=generator, device=device)
+        v = torch.rand(n, generator=generator, device=device)
+        radius = g.r_max * u.sqrt()
+        angle = 2 * math.pi * v
+    else:
+        u = torch.rand(n, generator=generator, device=device)
+        v = torch.rand(n, generator=generator, device=device)
+        radius = (g.r_min**2 + u * (g.r_max**2 - g.r_min**2)).sqrt()
+        angle = math.radians(g.angle_min_deg) + v * math.radians(g.angle_max_deg - g.angle_min_deg)
+    return torch.stack([radius * angle.cos(), radius * angle.sin()], dim=-1)
