@@ -1,0 +1,75 @@
+"""CLI subcommands of the transfer domain: ``transfer`` and ``evaluate``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rc_offline.transfer.config import add_config_flags, config_from_args
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("transfer", help="train a target policy from source data + a target budget",
+                       description="Algorithm 1 (single transfer) and its baselines. With no "
+                       "flags: arm1/euclid mixed dataset -> arm2/manhattan, budget 1k (V5a).")
+    add_config_flags(p)
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default runs/<kind>-<robot>-<task>-b<budget>-s<seed>)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    p.add_argument("--resume", type=Path, default=None, metavar="RUN",
+                   help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=cmd_transfer)
+
+    e = sub.add_parser("evaluate", help="normalised score of a run's policy on any world")
+    e.add_argument("run", type=Path, help="run directory")
+    e.add_argument("--robot", default=None, help="robot card (default: the run's target)")
+    e.add_argument("--task", default=None, help="task card (default: the run's target)")
+    e.add_argument("--episodes", type=int, default=50)
+    e.set_defaults(handler=cmd_evaluate)
+
+
+def default_out(config, seed: int) -> Path:
+    kind = config.baseline if config.baseline != "none" else config.algorithm
+    return Path("runs") / f"{kind}-{config.robot}-{config.task}-b{config.budget}-s{seed}"
+
+
+def cmd_transfer(args: argparse.Namespace) -> int:
+    from rc_offline.transfer.single import resume_transfer, run_transfer
+
+    if args.resume is not None:
+        path, summary = resume_transfer(args.resume, progress=not args.quiet)
+    else:
+        config = config_from_args(args)
+        out = args.out or default_out(config, args.seed)
+        path, summary = run_transfer(config, args.seed, out, overwrite=args.overwrite,
+                                     progress=not args.quiet)
+    print(f"run: {path}")
+    print(f"target {summary['target_world']}: normalised score {summary['final_score']:.1f}, "
+          f"success {summary['final_success']:.2f}, return {summary['final_return']:.2f} "
+          f"(expert {summary['expert_return']:.2f}), target steps "
+          f"{summary['target_steps_used']}/{summary['target_budget']}, "
+          f"{summary['wall_s']:.0f} s")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+    from rc_offline.errors import RcOfflineError
+    from rc_offline.transfer.single import load_policy
+
+    config_path = args.run / "config.yaml"
+    if not config_path.exists():
+        raise RcOfflineError(f"{args.run}: not a run directory (no config.yaml)")
+    config = yaml.safe_load(config_path.read_text())
+    robot, task = args.robot or config["robot"], args.task or config["task"]
+    agent = load_policy(args.run)
+    result = evaluate(ActorPolicy(agent.act), robot, task, args.episodes)
+    score = references(robot, task, args.episodes).score(result.mean_return)
+    print(json.dumps({"world": f"{robot}/{task}", "normalised_score": round(score, 2),
+                      **result.as_dict()}))
+    return 0

@@ -1,0 +1,134 @@
+"""The transfer configuration: one flat dataclass, a docstring per field, every field a flag."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import re
+import typing
+
+from rc_offline.config import from_mapping, spec, to_mapping
+from rc_offline.errors import RcOfflineError
+
+DEFAULT_SOURCE = "datasets/arm1-euclid-mixed"
+
+
+def parse_budget(text: str | int | float) -> int:
+    """Target budgets as people write them: ``1k``, ``1000``, ``50k``, ``1e3``, ``2M``."""
+    if isinstance(text, bool):
+        raise RcOfflineError(f"budget {text!r} is not a number of steps (e.g. 1k, 1000, 1e3)")
+    if isinstance(text, int | float):
+        value = float(text)
+    else:
+        match = re.fullmatch(r"\s*([+-]?[0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([kKmM]?)\s*", str(text))
+        if not match:
+            raise RcOfflineError(
+                f"budget {text!r} is not a number of steps; write e.g. 1k, 1000, 50k or 1e3")
+        value = float(match.group(1)) * {"": 1, "k": 1e3, "m": 1e6}[match.group(2).lower()]
+    if not math.isfinite(value) or value != int(value):
+        raise RcOfflineError(f"budget {text!r} must be a whole number of steps")
+    if value < 0:
+        raise RcOfflineError(f"budget {text!r} must be >= 0 target steps")
+    return int(value)
+
+
+@dataclasses.dataclass
+class TransferConfig:
+    """Everything a transfer run depends on besides its seed."""
+
+    algorithm: str = spec("single (Alg. 1), cotrain (Alg. 2) or multi (Alg. 3)", "single",
+                          choices=("single", "cotrain", "multi"))
+    baseline: str = spec("none = compensated transfer; target = SAC on the target world only; "
+                         "source = trained on source data uncompensated, zero-shot on target",
+                         "none", choices=("none", "target", "source"))
+    source: list[str] = spec("source dataset paths or repo ids (collected if the default is "
+                             "missing)", [DEFAULT_SOURCE])
+    source_online: bool = spec("step the source world freely instead of a fixed dataset "
+                               "(its rollouts are logged as a LeRobot dataset)", False)
+    source_robot: str = spec("source robot card (read from the dataset when offline)", "arm1")
+    source_task: str = spec("source task card (read from the dataset when offline)", "euclid")
+    robot: str = spec("target robot card", "arm2")
+    task: str = spec("target task card", "manhattan")
+    budget: int = spec("target environment steps the learner may take", 1000, min=0)
+    updates: int = spec("SAC gradient updates", 10_000, min=1)
+    batch_size: int = spec("transitions per SAC update", 256, min=2)
+    target_fraction: float = spec("share of each batch drawn from target transitions (once "
+                                  "there are any)", 0.25, min=0.0, max=1.0)
+    start_updates: int = spec("updates on source data before the first target step", 1000,
+                              min=0)
+    dynamics_compensation: bool = spec("add delta_r_dynamics (DARC classifiers)", True)
+    task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)
+    w_dynamics: float = spec("weight of delta_r_dynamics", 1.0, min=0.0)
+    w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
+    goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
+                              True)
+    target_reward_model: bool = spec("learn r_tgt from budgeted target transitions instead of "
+                                     "the target card's formula", False)
+    classifier_features: str = spec("classifier inputs: robot (joint state, no goal) or all",
+                                    "robot", choices=("robot", "all"))
+    classifier_noise: float = spec("std of Gaussian noise on classifier inputs (training only)",
+                                   0.1, min=0.0)
+    classifier_every: int = spec("SAC updates per classifier update", 1, min=1)
+    classifier_warmup: int = spec("target transitions seen before delta_r_dynamics is used",
+                                  200, min=0)
+    delta_r_clip: float = spec("clip delta_r_dynamics to +-this (0 = off, logged when on)",
+                               0.0, min=0.0)
+    bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples "
+                            "(TD3+BC-style; 0 = off)", 0.0, min=0.0)
+    explore_theta: float = spec("compensation-driven exploration theta (0 = plain SAC)", 0.0,
+                                min=0.0)
+    eval_every: int = spec("updates between evaluations on the target world", 1000, min=1)
+    eval_episodes: int = spec("episodes per evaluation (fixed goals and initial states)", 50,
+                              min=1)
+    checkpoint_every: int = spec("updates between atomic checkpoints (for --resume)", 2000,
+                                 min=1)
+    device: str = spec("auto, cpu or cuda", "auto", choices=("auto", "cpu", "cuda"))
+    threads: int = spec("torch CPU threads (1 is fastest for these small nets on 2 cores)", 1,
+                        min=1)
+
+    def validate(self) -> None:
+        if not self.source and self.baseline != "target" and not self.source_online:
+            raise ValueError("field 'source' is empty; name a dataset or use --baseline target")
+
+    def resolved(self) -> dict:
+        return to_mapping(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "<config>") -> TransferConfig:
+        return from_mapping(cls, data, where)
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One ``--flag`` per TransferConfig field, with the field's docstring as help."""
+    hints = typing.get_type_hints(TransferConfig)
+    for f in dataclasses.fields(TransferConfig):
+        flag = "--" + f.name.replace("_", "-")
+        doc = f.metadata.get("doc", "")
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        hint = hints[f.name]
+        if hint is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                                help=f"{doc} (default {default})")
+        elif typing.get_origin(hint) is list:
+            parser.add_argument(flag, nargs="+", default=None, help=f"{doc} (default {default})")
+        elif f.name == "budget":
+            parser.add_argument(flag, type=str, default=None,
+                                help=f"{doc}: 1k, 1000, 50k, 1e3 (default {default})")
+        else:
+            kind = {int: int, float: float, str: str}[hint]
+            choices = f.metadata.get("choices")
+            parser.add_argument(flag, type=kind, default=None, choices=choices,
+                                help=f"{doc} (default {default})")
+
+
+def config_from_args(args: argparse.Namespace, base: dict | None = None) -> TransferConfig:
+    """Flags override ``base`` (a recipe's or checkpoint's settings) which override defaults."""
+    data = dict(base or {})
+    for f in dataclasses.fields(TransferConfig):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            data[f.name] = parse_budget(value) if f.name == "budget" else value
+    if "budget" in data:
+        data["budget"] = parse_budget(data["budget"])
+    return TransferConfig.from_dict(data, "command line")

@@ -1,0 +1,442 @@
+"""Algorithm 1, single transfer: one source (fixed dataset), one target world, one policy.
+
+Every ``target_every`` updates the current policy takes one budgeted target step; the
+domain classifiers learn source-vs-target; source transitions are trained on with the
+compensated reward r~ = r_src + w_dyn * delta_r_dynamics + w_task * delta_r_task; target
+transitions keep their true reward. The same loop runs the baselines (``target``: no source
+data; ``source``: no target steps and no compensation, evaluated zero-shot on the target).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats
+from rc_offline.cards import load_robot, load_task
+from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+from rc_offline.envs.tasks import (
+    ACTION_DIM,
+    OBS_DIM,
+    ROBOT_STATE,
+    relabel_goal,
+    sample_goals_torch,
+    task_reward,
+)
+from rc_offline.transfer.budget import TargetWorld
+from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.sources import SourceData, load_sources
+
+RANDOM_TARGET_STEPS = 100  # target-only SAC starts with random actions, as SB3 does
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        from rc_offline.errors import RcOfflineError
+
+        raise RcOfflineError("--device cuda: no CUDA device is available; use --device cpu")
+    return torch.device(name)
+
+
+class TargetBuffer:
+    """Preallocated tensors for the budgeted target transitions (at most ``budget``)."""
+
+    def __init__(self, capacity: int, device: torch.device):
+        self.capacity, self.size = capacity, 0
+        self.obs = torch.zeros(capacity, OBS_DIM, device=device)
+        self.action = torch.zeros(capacity, ACTION_DIM, device=device)
+        self.reward = torch.zeros(capacity, device=device)
+        self.next_obs = torch.zeros(capacity, OBS_DIM, device=device)
+        self.done = torch.zeros(capacity, device=device)
+
+    def add(self, obs, action, reward: float, next_obs, done: bool) -> None:
+        i = self.size
+        self.obs[i] = torch.as_tensor(obs, dtype=torch.float32)
+        self.action[i] = torch.as_tensor(action, dtype=torch.float32)
+        self.reward[i] = float(reward)
+        self.next_obs[i] = torch.as_tensor(next_obs, dtype=torch.float32)
+        self.done[i] = float(done)
+        self.size += 1
+
+    def indices(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        return torch.randint(0, self.size, (n,), generator=generator, device=self.obs.device)
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {f"target_buffer.{k}": getattr(self, k)[: self.size] for k in
+                ("obs", "action", "reward", "next_obs", "done")}
+
+    def load(self, tensors: dict[str, torch.Tensor]) -> None:
+        self.size = int(tensors["target_buffer.obs"].shape[0])
+        for k in ("obs", "action", "reward", "next_obs", "done"):
+            getattr(self, k)[: self.size] = tensors[f"target_buffer.{k}"]
+
+
+@dataclass
+class Compensation:
+    """Which compensation terms are in force for this (source, target) pair, and why."""
+
+    dynamics: bool
+    task: bool
+    notes: list[str]
+
+
+def active_compensation(config: TransferConfig, source: SourceData | None) -> Compensation:
+    notes: list[str] = []
+    if config.baseline != "none" or source is None:
+        return Compensation(False, False, [f"baseline {config.baseline}: no compensation"])
+    same_robot = source.robot == load_robot(config.robot)
+    same_task = source.task == load_task(config.task)
+    dynamics = config.dynamics_compensation and not same_robot
+    task = config.task_compensation and not same_task
+    if config.dynamics_compensation and same_robot:
+        notes.append("dynamics compensation off: source and target robots are the same card")
+    if config.task_compensation and same_task:
+        notes.append("task compensation off: source and target tasks are the same card")
+    return Compensation(dynamics, task, notes)
+
+
+class TransferRun:
+    """State and loop of one Algorithm-1 run; ``run()`` returns the summary dict."""
+
+    def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
+                 progress: bool = True):
+        self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
+        torch.set_num_threads(config.threads)
+        torch.manual_seed(seed)
+        self.device = resolve_device(config.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+        self.robot, self.task = load_robot(config.robot), load_task(config.task)
+        self.source = None if config.baseline == "target" else load_sources(config, self.device)
+        self.comp = active_compensation(config, self.source)
+        budget = 0 if config.baseline == "source" else config.budget
+        self.target = TargetWorld(self.robot, self.task, budget, seed)
+        self.target_buffer = TargetBuffer(max(budget, 1), self.device)
+        self.agent = SAC(OBS_DIM, ACTION_DIM, SACConfig(batch_size=config.batch_size,
+                                                        bc_weight=self._bc_weight()),
+                         device=self.device)
+        self.classifiers = self._make_classifiers() if self.comp.dynamics else None
+        self.reward_model = self._make_reward_model() if (
+            self.comp.task and config.target_reward_model) else None
+        self.updates = 0
+        self.start_updates = 0 if config.baseline == "target" else config.start_updates
+        self.target_every = self._target_every(budget)
+        self.abs_delta_ema = 1.0
+        self.wall_s = 0.0
+        self.refs = references(self.robot, self.task, config.eval_episodes)
+
+    # -- set-up -----------------------------------------------------------------------------
+    def _bc_weight(self) -> float:
+        return self.config.bc_weight if self.source is not None else 0.0
+
+    def _target_every(self, budget: int) -> int:
+        """Updates per target step: the budget is spent over the first 80% of the updates
+        after ``start_updates``, so the last updates see all target data."""
+        if budget == 0:
+            return 0
+        span = max(1, int(0.8 * (self.config.updates - self.start_updates)))
+        return max(1, span // budget)
+
+    def _make_classifiers(self):
+        from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
+
+        features = list(ROBOT_STATE) if self.config.classifier_features == "robot" \
+            else list(range(OBS_DIM))
+        cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
+                               min_target_transitions=self.config.classifier_warmup,
+                               clip=self.config.delta_r_clip or None)
+        return DomainClassifiers(ACTION_DIM, cfg, device=self.device)
+
+    def _make_reward_model(self):
+        from rc_offline.compensation.task import RewardModel
+
+        return RewardModel(device=self.device)
+
+    # -- one update ---------------------------------------------------------------------------
+    def _take_target_step(self) -> None:
+        random_phase = self.config.baseline == "target" and self.target.used < RANDOM_TARGET_STEPS
+        if random_phase:
+            action = torch.rand(ACTION_DIM, generator=self.generator,
+                                device=self.device).cpu().numpy() * 2 - 1
+        else:
+            obs = self.target.obs if self.target.obs is not None else None
+            if obs is None:
+                self.target._reset()
+                obs = self.target.obs
+            action = self.agent.act(obs, deterministic=False)
+        obs, next_obs, reward, done, _ = self.target.step(action)
+        self.target_buffer.add(obs, action, reward, next_obs, done)
+        if self.classifiers is not None:
+            self.classifiers.observe_target(1)
+
+    def _due_target_step(self) -> bool:
+        return (self.target_every > 0 and self.target.remaining > 0
+                and self.updates >= self.start_updates
+                and (self.updates - self.start_updates) % self.target_every == 0)
+
+    def _source_batch(self, n: int) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
+        src = self.source
+        idx = src.indices(n, self.generator)
+        obs, action, next_obs = src.obs[idx], src.action[idx], src.next_obs[idx]
+        reward, done = src.reward[idx], src.done[idx]
+        stats: dict[str, torch.Tensor] = {}
+        if self.comp.task:
+            if self.config.goal_relabel:
+                goals = sample_goals_torch(self.task, n, self.generator, self.device)
+                obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+            if self.reward_model is not None:
+                r_tgt = self.reward_model.predict(obs, action, next_obs)
+            else:
+                r_tgt = task_reward(self.task, obs, action, next_obs)
+            delta_task = r_tgt - reward
+            reward = reward + self.config.w_task * delta_task
+            stats["delta_r_task"] = delta_task.mean()
+        delta_dyn = None
+        if self.classifiers is not None and self.classifiers.warmed_up:
+            delta_dyn, dyn_stats = self.classifiers.delta_r_dynamics(obs, action, next_obs,
+                                                                     with_metrics=True)
+            reward = reward + self.config.w_dynamics * delta_dyn
+            stats["delta_r_dynamics"] = dyn_stats["delta_r_dyn_mean"]
+            if self.config.delta_r_clip:
+                stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
+        batch = {"obs": obs, "action": action, "reward": reward, "next_obs": next_obs,
+                 "done": done, "bc_mask": torch.ones(n, device=self.device)}
+        if self.config.explore_theta > 0 and delta_dyn is not None:
+            batch["delta"] = delta_dyn
+        return batch, stats
+
+    def _target_batch(self, n: int) -> dict[str, torch.Tensor]:
+        tb = self.target_buffer
+        idx = tb.indices(n, self.generator)
+        return {"obs": tb.obs[idx], "action": tb.action[idx], "reward": tb.reward[idx],
+                "next_obs": tb.next_obs[idx], "done": tb.done[idx],
+                "bc_mask": torch.zeros(n, device=self.device)}
+
+    def _batch(self) -> tuple[Batch, dict[str, torch.Tensor]]:
+        cfg, size = self.config, self.config.batch_size
+        if self.source is None:
+            parts, stats = [self._target_batch(size)], {}
+        else:
+            n_tgt = round(size * cfg.target_fraction) if self.target_buffer.size else 0
+            parts, stats = [], {}
+            if size - n_tgt:
+                src, stats = self._source_batch(size - n_tgt)
+                parts.append(src)
+            if n_tgt:
+                parts.append(self._target_batch(n_tgt))
+        keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask")
+        cat = {k: torch.cat([p[k] for p in parts]) for k in keys}
+        alpha_scale = self._alpha_scale(parts, size)
+        return Batch(alpha_scale=alpha_scale, **cat), stats
+
+    def _alpha_scale(self, parts: list[dict], size: int) -> torch.Tensor | None:
+        """Compensation-driven exploration: alpha(s,a) = alpha (1 + theta |dr| / scale)."""
+        if self.config.explore_theta <= 0 or "delta" not in parts[0]:
+            return None
+        delta = parts[0]["delta"].abs()
+        self.abs_delta_ema = 0.99 * self.abs_delta_ema + 0.01 * float(delta.mean())
+        scale = torch.ones(size, device=self.device)
+        scale[: delta.numel()] += self.config.explore_theta * delta / max(self.abs_delta_ema, 1e-6)
+        return scale
+
+    def _update_classifiers(self) -> dict[str, torch.Tensor]:
+        if (self.classifiers is None or self.target_buffer.size == 0
+                or self.updates % self.config.classifier_every):
+            return {}
+        half = self.config.batch_size // 2
+        s = self.source.indices(half, self.generator)
+        t = self.target_buffer.indices(half, self.generator)
+        tb, src = self.target_buffer, self.source
+        out = self.classifiers.update(src.obs[s], src.action[s], src.next_obs[s],
+                                      tb.obs[t], tb.action[t], tb.next_obs[t])
+        return {"classifier_loss": out["loss"], "acc_sa": out["acc_sa"], "acc_sas": out["acc_sas"]}
+
+    def step(self) -> dict[str, torch.Tensor]:
+        if self._due_target_step():
+            self._take_target_step()
+        metrics = dict(self._update_classifiers())
+        if self.reward_model is not None and self.target_buffer.size >= 32 and self.updates % 10 == 0:
+            tb = self.target_buffer
+            idx = tb.indices(min(256, tb.size * 4), self.generator)
+            metrics["reward_model_loss"] = self.reward_model.update(
+                tb.obs[idx], tb.action[idx], tb.next_obs[idx], tb.reward[idx])
+        batch, stats = self._batch()
+        metrics.update(self.agent.update(batch))
+        metrics.update(stats)
+        self.updates += 1
+        return metrics
+
+    # -- evaluation, checkpoints -------------------------------------------------------------
+    def evaluate(self) -> dict[str, float]:
+        result = evaluate(ActorPolicy(self.agent.act), self.robot, self.task,
+                          self.config.eval_episodes)
+        return {"eval_return": result.mean_return, "eval_score": self.refs.score(result.mean_return),
+                "eval_success": result.success_rate, "eval_final_distance": result.final_distance}
+
+    def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
+        out = {f"agent.{k}": v for k, v in self.agent.state_dict().items()}
+        if self.classifiers is not None:
+            out.update({f"classifiers.{k}": v for k, v in self.classifiers.state_dict().items()})
+        if self.reward_model is not None:
+            out.update({f"reward_model.{k}": v for k, v in self.reward_model.state_dict().items()})
+        out.update(self.target_buffer.tensors())
+        out["rng.torch"] = torch.get_rng_state()
+        out["rng.generator"] = self.generator.get_state()
+        return out
+
+    def save_checkpoint(self) -> None:
+        meta = {"updates": self.updates, "target": self.target.state(), "seed": self.seed,
+                "abs_delta_ema": self.abs_delta_ema, "wall_s": self.wall_s,
+                "agent": self.agent.hparams()}
+        self.rundir.save_checkpoint(self.checkpoint_tensors(), meta)
+
+    def restore(self) -> None:
+        tensors, meta = self.rundir.load_checkpoint()
+        self.agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
+        if self.classifiers is not None:
+            self.classifiers.load_state_dict(
+                {k[12:]: v for k, v in tensors.items() if k.startswith("classifiers.")})
+        if self.reward_model is not None:
+            self.reward_model.load_state_dict(
+                {k[13:]: v for k, v in tensors.items() if k.startswith("reward_model.")})
+        if "target_buffer.obs" in tensors:
+            self.target_buffer.load(tensors)
+        torch.set_rng_state(tensors["rng.torch"])
+        self.generator.set_state(tensors["rng.generator"])
+        self.updates = int(meta["updates"])
+        self.target.restore(meta["target"])
+        self.abs_delta_ema, self.wall_s = float(meta["abs_delta_ema"]), float(meta["wall_s"])
+        self.rundir.truncate_metrics(self.updates)
+
+    # -- the loop -----------------------------------------------------------------------------
+    def run(self) -> dict:
+        cfg = self.config
+        bar = _progress(cfg.updates, self.updates, self.show_progress)
+        latest: dict[str, float] = {}
+        last_time, last_updates = time.perf_counter(), self.updates
+        if self.updates == 0:
+            self._log({"updates": 0, **self._empty_train_metrics(), **self.evaluate()},
+                      last_time, last_updates)
+        while self.updates < cfg.updates:
+            metrics = self.step()
+            bar.update(1)
+            if self.updates % cfg.eval_every == 0 or self.updates == cfg.updates:
+                row = {"updates": self.updates, **metrics_to_floats(metrics), **self.evaluate()}
+                latest = self._log(row, last_time, last_updates)
+                last_time, last_updates = time.perf_counter(), self.updates
+                bar.set_postfix(target_steps=self.target.used, score=f"{latest['eval_score']:.1f}",
+                                ups=f"{latest['updates_per_s']:.0f}")
+            if self.updates % cfg.checkpoint_every == 0 or self.updates == cfg.updates:
+                self.save_checkpoint()
+        bar.close()
+        return self.summary(latest)
+
+    def _empty_train_metrics(self) -> dict:
+        return {}
+
+    def _log(self, row: dict, since: float, since_updates: int) -> dict:
+        elapsed = time.perf_counter() - since
+        self.wall_s += elapsed
+        ordered = {"updates": row.pop("updates"), "target_steps": self.target.used, **row,
+                   "updates_per_s": (self.updates - since_updates) / max(elapsed, 1e-9),
+                   "wall_s": self.wall_s}
+        ordered = {k: _csv_value(ordered.get(k)) for k in METRIC_COLUMNS}
+        self.rundir.append_metrics(ordered)
+        return ordered
+
+    def summary(self, latest: dict) -> dict:
+        return {
+            "seed": self.seed, "algorithm": self.config.algorithm, "baseline": self.config.baseline,
+            "target_world": f"{self.robot.name}/{self.task.name}",
+            "source_world": None if self.source is None else self.source.name,
+            "target_budget": self.target.target_budget, "target_steps_used": self.target.used,
+            "updates": self.updates, "final_return": latest.get("eval_return"),
+            "final_score": latest.get("eval_score"), "final_success": latest.get("eval_success"),
+            "expert_return": self.refs.expert, "floor_return": self.refs.floor,
+            "compensation": {"dynamics": self.comp.dynamics, "task": self.comp.task,
+                             "notes": self.comp.notes},
+            "wall_s": self.wall_s,
+        }
+
+
+METRIC_COLUMNS = (
+    "updates", "target_steps", "eval_return", "eval_score", "eval_success",
+    "eval_final_distance", "classifier_loss", "acc_sa", "acc_sas", "delta_r_dynamics",
+    "delta_r_task", "delta_r_clipped", "alpha", "critic_loss", "actor_loss", "alpha_loss",
+    "q_mean", "entropy", "bc_loss", "reward_model_loss", "updates_per_s", "wall_s")
+
+
+def _csv_value(value) -> str | float:
+    if value is None:
+        return ""
+    if isinstance(value, torch.Tensor):
+        value = float(value)
+    if isinstance(value, bool | int):
+        return int(value)
+    return float(value) if isinstance(value, float) and math.isfinite(value) else str(value)
+
+
+def _progress(total: int, initial: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, unit="upd",
+                desc="transfer", dynamic_ncols=True, leave=True, mininterval=1.0)
+
+
+def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
+                 progress: bool = True) -> tuple[Path, dict]:
+    """A run as a pure function of (config, seed): writes one run directory, returns it."""
+    rundir = RunDirectory.create(out, overwrite=overwrite)
+    try:
+        rundir.write_config({"seed": seed, **config.resolved()})
+        run = TransferRun(config, seed, rundir, progress)
+        summary = run.run()
+    except BaseException:
+        # the partial directory stays for --resume only if a checkpoint exists
+        if not (rundir.path / "checkpoint.safetensors").exists():
+            import shutil
+
+            shutil.rmtree(rundir.path, ignore_errors=True)
+        raise
+    from rc_offline.transfer.plots import plot_learning_curve
+
+    plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
+    return rundir.finish(summary), summary
+
+
+def resume_transfer(path: Path, progress: bool = True) -> tuple[Path, dict]:
+    rundir = RunDirectory.reopen(path)
+    data = rundir.read_config()
+    seed = int(data.pop("seed"))
+    config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
+    run = TransferRun(config, seed, rundir, progress)
+    if (rundir.path / "checkpoint.safetensors").exists():
+        run.restore()
+    summary = run.run()
+    from rc_offline.transfer.plots import plot_learning_curve
+
+    plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
+    return rundir.finish(summary), summary
+
+
+def load_policy(run: Path, device: str = "cpu") -> SAC:
+    """The trained policy of a run directory (safetensors only)."""
+    from rc_offline.transfer.rundir import load_checkpoint
+
+    tensors, meta = load_checkpoint(Path(run))
+    hp = meta.get("agent") or {}
+    config = SACConfig(**{k: tuple(v) if k == "hidden_sizes" else v
+                          for k, v in hp.get("config", {}).items()})
+    agent = SAC(hp.get("obs_dim", OBS_DIM), hp.get("act_dim", ACTION_DIM), config, device=device)
+    agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
+    return agent
+
+
+__all__ = ["TransferRun", "run_transfer", "resume_transfer", "load_policy", "np"]
