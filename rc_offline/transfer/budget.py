@@ -7,7 +7,6 @@ import numpy as np
 
 from rc_offline.envs.world import ReacherWorld
 
-
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
