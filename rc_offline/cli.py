@@ -16,6 +16,7 @@ from rc_offline.errors import RcOfflineError
 COMMAND_MODULES = (
     "rc_offline.data.commands",
     "rc_offline.transfer.commands",
+    "rc_offline.experiments.commands",
 )
 
 

@@ -390,13 +390,29 @@ def _progress(total: int, initial: int, enabled: bool):
                 desc="transfer", dynamic_ncols=True, leave=True, mininterval=1.0)
 
 
+# config.algorithm -> the run class; each has __init__(config, seed, rundir, progress),
+# run() -> summary dict, save_checkpoint(), restore() and a metrics_path-compatible log.
+ALGORITHMS = {
+    "single": "rc_offline.transfer.single:TransferRun",
+    "cotrain": "rc_offline.transfer.cotrain:CoTrainRun",
+    "multi": "rc_offline.transfer.multi:MultiTransferRun",
+}
+
+
+def run_class(algorithm: str):
+    import importlib
+
+    module, name = ALGORITHMS[algorithm].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
 def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
                  progress: bool = True) -> tuple[Path, dict]:
     """A run as a pure function of (config, seed): writes one run directory, returns it."""
     rundir = RunDirectory.create(out, overwrite=overwrite)
     try:
         rundir.write_config({"seed": seed, **config.resolved()})
-        run = TransferRun(config, seed, rundir, progress)
+        run = run_class(config.algorithm)(config, seed, rundir, progress)
         summary = run.run()
     except BaseException:
         # the partial directory stays for --resume only if a checkpoint exists
@@ -416,7 +432,7 @@ def resume_transfer(path: Path, progress: bool = True) -> tuple[Path, dict]:
     data = rundir.read_config()
     seed = int(data.pop("seed"))
     config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
-    run = TransferRun(config, seed, rundir, progress)
+    run = run_class(config.algorithm)(config, seed, rundir, progress)
     if (rundir.path / "checkpoint.safetensors").exists():
         run.restore()
     summary = run.run()
