@@ -1,0 +1,147 @@
+"""Push datasets to and pull them from the Hugging Face Hub, through lerobot.
+
+``push`` uploads with ``LeRobotDataset.push_to_hub`` (which tags the ``v3.0`` revision) and
+the rc-offline dataset card; ``pull`` downloads with ``LeRobotDataset(repo_id, root=...)``
+into ``datasets/<name>``. Every failure (offline mode, no network, no token, unknown repo)
+is a one-line :class:`RcOfflineError`, checked before anything on disk changes; a pull
+downloads beside its destination and renames at the end.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+from rc_offline.data import buffer
+from rc_offline.data.buffer import check_repo_id, read_info
+from rc_offline.data.lerobot_io import CARD_TAGS, card_description, read_rc_metadata
+from rc_offline.errors import RcOfflineError
+
+
+def hub_offline() -> bool:
+    """True when ``HF_HUB_OFFLINE`` is set (now, or when huggingface_hub was imported)."""
+    env = os.environ.get("HF_HUB_OFFLINE", "").strip().lower()
+    if env in ("1", "true", "yes", "on"):
+        return True
+    if env in ("0", "false", "no", "off"):
+        return False
+    from huggingface_hub import constants
+
+    return bool(constants.HF_HUB_OFFLINE)
+
+
+def _hub_error(err: BaseException, repo_id: str, action: str) -> RcOfflineError:
+    """One line for an exception raised by huggingface_hub / lerobot while talking to the Hub."""
+    from huggingface_hub import errors
+
+    name = err.__class__.__name__
+    if isinstance(err, errors.OfflineModeIsEnabled):
+        return RcOfflineError(f"{repo_id}: cannot {action}: HF_HUB_OFFLINE is set; unset it "
+                              "to use the Hub")
+    if isinstance(err, errors.GatedRepoError):
+        return RcOfflineError(f"{repo_id}: gated dataset; accept its terms on the Hub first")
+    if isinstance(err, errors.RepositoryNotFoundError):
+        return RcOfflineError(f"{repo_id}: no such dataset on the Hub (or no access with this "
+                              "token); check the repo id")
+    if isinstance(err, errors.RevisionNotFoundError):
+        return RcOfflineError(f"{repo_id}: unknown revision; check --revision")
+    if isinstance(err, errors.HfHubHTTPError):
+        status = getattr(getattr(err, "response", None), "status_code", "?")
+        if status in (401, 403):
+            return RcOfflineError(f"{repo_id}: the Hub refused the token (HTTP {status}); "
+                                  "log in with `hf auth login` using a token with write access")
+        return RcOfflineError(f"{repo_id}: Hub error HTTP {status} while trying to {action}; "
+                              "retry later")
+    first = str(err).splitlines()[0][:120] if str(err) else ""
+    return RcOfflineError(f"{repo_id}: cannot {action} ({name}: {first}); check the network "
+                          "connection to huggingface.co or set HF_HUB_OFFLINE=1 to work offline")
+
+
+def _dataset_files(root: Path) -> list[tuple[str, int]]:
+    files = [p for p in sorted(root.rglob("*")) if p.is_file()]
+    return [(p.relative_to(root).as_posix(), p.stat().st_size) for p in files
+            if not p.relative_to(root).as_posix().startswith("images/")]
+
+
+def push(dataset_dir: str | Path, repo_id: str, private: bool = False, dry_run: bool = False
+         ) -> str:
+    """Upload a local dataset to ``repo_id``; returns the card text. ``dry_run`` uploads
+    nothing and prints the files and the card."""
+    check_repo_id(repo_id)
+    root = Path(dataset_dir)
+    if not root.is_dir():
+        raise RcOfflineError(f"{root}: no such dataset directory")
+    read_info(root)  # validates: a LeRobot v3.0 dataset with our features
+    meta = read_rc_metadata(root)
+    from rc_offline.data._lerobot import quiet_lerobot
+    from rc_offline.data.lerobot_io import dataset_card
+
+    quiet_lerobot()
+    from lerobot.datasets.io_utils import load_info
+
+    card = str(dataset_card(load_info(root), meta, repo_id))
+    if dry_run:
+        print(f"dry run: would push {root} to https://huggingface.co/datasets/{repo_id} "
+              f"({'private' if private else 'public'}, tag v3.0)")
+        for name, size in _dataset_files(root):
+            print(f"  {name}  ({size} bytes)")
+        print("--- dataset card (README.md) ---")
+        print(card)
+        return card
+
+    from huggingface_hub import get_token
+
+    if get_token() is None:
+        raise RcOfflineError(f"{repo_id}: no Hugging Face token; run `hf auth login` or set "
+                             "HF_TOKEN to a token with write access")
+    if hub_offline():
+        raise RcOfflineError(f"{repo_id}: cannot push: HF_HUB_OFFLINE is set; unset it to "
+                             "use the Hub")
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    try:
+        ds = LeRobotDataset(repo_id, root=root)
+        ds.push_to_hub(tags=CARD_TAGS, license="apache-2.0", private=private,
+                       dataset_description=card_description(meta))
+    except RcOfflineError:
+        raise
+    except Exception as err:  # network, auth and Hub errors become one line
+        raise _hub_error(err, repo_id, "push") from None
+    return card
+
+
+def pull(repo_id: str, revision: str | None = None, out: str | Path | None = None,
+         overwrite: bool = False) -> Path:
+    """Download ``repo_id`` into ``out`` (default ``datasets/<name>``); returns the path."""
+    check_repo_id(repo_id)
+    dest = Path(out) if out is not None else buffer.DATASETS_DIR / repo_id.split("/")[1]
+    if dest.exists() and not overwrite:
+        raise RcOfflineError(f"{dest}: already exists; pass --overwrite or choose --out")
+    if hub_offline():
+        raise RcOfflineError(f"{repo_id}: cannot pull: HF_HUB_OFFLINE is set; unset it to use "
+                             f"the Hub (a local copy in {dest} loads without it)")
+    from rc_offline.data._lerobot import quiet_lerobot
+    from rc_offline.data.lerobot_io import _remove_stale_partials, _replace, writer_lock
+
+    quiet_lerobot()
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    dest = dest.absolute()
+    with writer_lock(dest):
+        _remove_stale_partials(dest)
+        tmp = dest.parent / f".{dest.name}.partial-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            LeRobotDataset(repo_id, root=tmp, revision=revision)
+            read_info(tmp)
+            _replace(tmp, dest)
+        except RcOfflineError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        except BaseException as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if isinstance(err, Exception):
+                raise _hub_error(err, repo_id, "pull") from None
+            raise
+    return dest

@@ -1,0 +1,470 @@
+"""Write :class:`Transitions` as a LeRobot v3.0 dataset, atomically and fast.
+
+The dataset is created with ``LeRobotDataset.create`` and its metadata (tasks, per-episode
+rows, ``info.json``, ``stats.json``) goes through lerobot's own ``LeRobotDatasetMetadata``
+(``save_episode_tasks`` / ``save_episode`` / ``finalize``) with stats from lerobot's
+``compute_episode_stats``. Only the frame table is written differently: LeRobot's
+``save_episode`` builds a ``datasets.Dataset`` per episode and maps ``embed_images`` over
+it row by row (~1 ms per frame even without images), so the bulk writer writes each data
+file as one Arrow table with exactly the schema lerobot derives from the features
+(``get_hf_features_from_features``). ``writer="lerobot"`` keeps the plain
+``add_frame``/``save_episode`` path; a test checks both give the same files.
+
+Atomicity: everything is written into ``.NAME.partial-PID`` beside the destination and
+renamed at the end; a lock file ``.NAME.lock`` keeps a second writer out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rc_offline.cards import (
+    RobotCard,
+    TaskCard,
+    card_dict,
+    load_robot,
+    load_task,
+    robot_from_dict,
+    task_from_dict,
+)
+from rc_offline.data.transitions import Transitions
+from rc_offline.errors import RcOfflineError
+
+CODEBASE_VERSION = "v3.0"
+RC_META_PATH = "meta/rc_offline.json"
+RC_META_FORMAT = "rc-offline-dataset/1"
+
+# Names of the 10 observation entries (tasks.py layout) and the 2 action entries.
+OBSERVATION_NAMES = ["cos_q0", "cos_q1", "sin_q0", "sin_q1", "goal_x", "goal_y", "qd0", "qd1",
+                     "tip_minus_goal_x", "tip_minus_goal_y"]
+ACTION_NAMES = ["torque0", "torque1"]
+
+
+def dataset_features() -> dict[str, dict]:
+    """The state-only LeRobot features of every rc-offline dataset (SPEC §8)."""
+    return {
+        "observation.state": {"dtype": "float32", "shape": (10,), "names": OBSERVATION_NAMES},
+        "action": {"dtype": "float32", "shape": (2,), "names": ACTION_NAMES},
+        "next.observation.state": {"dtype": "float32", "shape": (10,),
+                                   "names": OBSERVATION_NAMES},
+        "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+        "next.done": {"dtype": "bool", "shape": (1,), "names": None},
+        "next.truncated": {"dtype": "bool", "shape": (1,), "names": None},
+    }
+
+
+def fps_of(robot: RobotCard) -> int:
+    """Frames per second of a robot's control loop: 1 / (timestep * frame_skip)."""
+    fps = 1.0 / robot.control_dt
+    if abs(fps - round(fps)) > 1e-6:
+        raise RcOfflineError(f"robot card {robot.name!r}: control rate {fps:.4f} Hz is not an "
+                             "integer; LeRobot needs integer fps (change timestep/frame_skip)")
+    return int(round(fps))
+
+
+def cards_of(metadata: dict) -> tuple[RobotCard, TaskCard]:
+    """Robot and task cards from transition metadata (card dicts or card names)."""
+    out = []
+    for key, load, from_dict in (("robot", load_robot, robot_from_dict),
+                                 ("task", load_task, task_from_dict)):
+        value = metadata.get(key)
+        if value is None:
+            raise RcOfflineError(f"transitions metadata has no {key!r} card; fill "
+                                 f"metadata[{key!r}] with rc_offline.cards.card_dict(...)")
+        out.append(from_dict(value, f"<metadata {key}>") if isinstance(value, dict)
+                   else load(value))
+    return out[0], out[1]
+
+
+def default_repo_id(out_dir: Path) -> str:
+    return f"local/{Path(out_dir).name}"
+
+
+# ---------------------------------------------------------------------------------------
+# Lock and temp dir
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def lock_path(out_dir: Path) -> Path:
+    return out_dir.parent / f".{out_dir.name}.lock"
+
+
+_HELD: set[Path] = set()
+
+
+@contextlib.contextmanager
+def writer_lock(out_dir: Path) -> Iterator[Path]:
+    """Hold ``.NAME.lock`` beside ``out_dir``; refuse if a live process holds it.
+
+    Re-entrant within one process (``collect`` holds it across rollout and write).
+    """
+    path = lock_path(Path(out_dir).absolute())
+    if path in _HELD:
+        yield path
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                pid = int(path.read_text().strip() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and _pid_alive(pid):
+                raise RcOfflineError(
+                    f"{out_dir}: another writer (pid {pid}) is writing this dataset; wait for "
+                    f"it to finish, or delete {path} if that process is not rc-offline") from None
+            path.unlink(missing_ok=True)  # stale lock of a crashed writer
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(str(os.getpid()))
+        break
+    else:
+        raise RcOfflineError(f"{path}: cannot take the writer lock; delete it and retry")
+    _HELD.add(path)
+    try:
+        yield path
+    finally:
+        _HELD.discard(path)
+        path.unlink(missing_ok=True)
+
+
+def _remove_stale_partials(out_dir: Path) -> None:
+    """Delete ``.NAME.partial-PID`` dirs left by writers that were killed (SIGKILL)."""
+    for p in out_dir.parent.glob(f".{out_dir.name}.partial-*"):
+        pid = p.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into KeyboardInterrupt while writing, so cleanup runs (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+# ---------------------------------------------------------------------------------------
+# Episode layout checks
+
+
+def episode_bounds(t: Transitions) -> np.ndarray:
+    """Start offsets of each episode plus the total length: shape (E + 1,).
+
+    Episodes must be contiguous runs of ``episode_index`` with ``frame_index`` 0, 1, ...
+    """
+    n = len(t)
+    if n == 0:
+        raise RcOfflineError("no transitions to write (0 frames); collect at least one episode")
+    ep = np.asarray(t.episode_index)
+    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+    bounds = np.r_[starts, n]
+    if np.unique(ep).size != starts.size:
+        raise RcOfflineError("transitions: episodes are not contiguous (an episode_index "
+                             "appears in two runs); sort transitions by episode first")
+    expected = np.arange(n) - np.repeat(starts, np.diff(bounds))
+    if not np.array_equal(np.asarray(t.frame_index), expected):
+        raise RcOfflineError("transitions: frame_index must count 0, 1, ... within each episode")
+    for name, width in (("observation", 10), ("action", 2), ("next_observation", 10)):
+        shape = np.shape(getattr(t, name))
+        if shape != (n, width):
+            raise RcOfflineError(f"transitions: {name} has shape {shape}, expected ({n}, {width})")
+    for name in ("reward", "done", "truncated"):
+        if np.shape(getattr(t, name)) != (n,):
+            raise RcOfflineError(f"transitions: {name} has shape {np.shape(getattr(t, name))}, "
+                                 f"expected ({n},)")
+    return bounds
+
+
+# ---------------------------------------------------------------------------------------
+# rc-offline metadata and dataset card
+
+
+def rc_metadata(t: Transitions, robot: RobotCard, task: TaskCard, task_text: str) -> dict:
+    from rc_offline import __version__
+
+    # returns of the rewards as stored (float32), so they match what a loader recomputes
+    stored = dataclasses.replace(t, reward=np.asarray(t.reward, np.float32))
+    returns = stored.episode_returns()
+    known = {"robot", "task", "policy", "seed", "rc_offline_version", "version"}
+    return {
+        "format": RC_META_FORMAT,
+        "robot": card_dict(robot),
+        "task": card_dict(task),
+        "task_text": task_text,
+        "policy": t.metadata.get("policy"),
+        "seed": t.metadata.get("seed"),
+        "rc_offline_version": t.metadata.get("rc_offline_version",
+                                             t.metadata.get("version", __version__)),
+        "observation_names": OBSERVATION_NAMES,
+        "action_names": ACTION_NAMES,
+        "episodes": int(returns.size),
+        "frames": len(t),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "return_min": float(returns.min()),
+        "return_max": float(returns.max()),
+        "extra": {k: v for k, v in t.metadata.items() if k not in known},
+    }
+
+
+def card_description(meta: dict) -> str:
+    """Markdown of the dataset card's description: robot, task, policy, episodes, returns."""
+    robot, task = meta["robot"], meta["task"]
+    lines = [
+        "A state-only offline RL dataset written by rc-offline, for transferring policies "
+        "across robots and tasks by reward compensation.",
+        "",
+        f"- **Robot:** `{robot['name']}` - {robot['description']}",
+        f"- **Task:** `{task['name']}` - {task['description']}",
+        f"- **Behaviour policy:** `{meta.get('policy')}` (seed {meta.get('seed')})",
+        f"- **Episodes:** {meta['episodes']} ({meta['frames']} transitions)",
+        f"- **Return:** mean {meta['return_mean']:.3f}, std {meta['return_std']:.3f}, "
+        f"min {meta['return_min']:.3f}, max {meta['return_max']:.3f}",
+        f"- **rc-offline version:** {meta.get('rc_offline_version')}",
+        "",
+        "The robot card, task card, behaviour policy and seed are in "
+        f"[{RC_META_PATH}]({RC_META_PATH}).",
+        "",
+        "```yaml",
+        "robot: " + json.dumps(robot),
+        "task: " + json.dumps(task),
+        "```",
+    ]
+    return "\n".join(lines)
+
+
+CARD_TAGS = ["rc-offline", "offline-rl", "reacher", "mujoco"]
+
+
+def dataset_card(info: Any, meta: dict, repo_id: str):
+    """The LeRobot dataset card (``huggingface_hub.DatasetCard``) with our description."""
+    from lerobot.datasets.utils import create_lerobot_dataset_card
+
+    return create_lerobot_dataset_card(tags=CARD_TAGS, dataset_info=info, license="apache-2.0",
+                                       repo_id=repo_id, dataset_description=card_description(meta))
+
+
+def read_rc_metadata(root: Path) -> dict:
+    path = Path(root) / RC_META_PATH
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RcOfflineError(f"{path}: missing; not an rc-offline dataset (write it with "
+                             "rc-offline collect or import)") from None
+    except (OSError, json.JSONDecodeError) as err:
+        raise RcOfflineError(f"{path}: unreadable ({err.__class__.__name__}); rewrite the "
+                             "dataset") from None
+
+
+# ---------------------------------------------------------------------------------------
+# Writers
+
+
+def _episode_columns(t: Transitions, bounds: np.ndarray, fps: int, task_index: int
+                     ) -> dict[str, np.ndarray]:
+    """All columns of the frame table, as lerobot's save_episode would produce them."""
+    n = len(t)
+    lengths = np.diff(bounds)
+    frame_index = np.arange(n, dtype=np.int64) - np.repeat(bounds[:-1], lengths)
+    return {
+        "observation.state": np.ascontiguousarray(t.observation, dtype=np.float32),
+        "action": np.ascontiguousarray(t.action, dtype=np.float32),
+        "next.observation.state": np.ascontiguousarray(t.next_observation, dtype=np.float32),
+        "next.reward": np.asarray(t.reward, dtype=np.float32),
+        "next.done": np.asarray(t.done, dtype=bool),
+        "next.truncated": np.asarray(t.truncated, dtype=bool),
+        # lerobot: timestamp = frame_index / fps (a Python float), stored as float32
+        "timestamp": (frame_index / fps).astype(np.float32),
+        "frame_index": frame_index,
+        "episode_index": np.repeat(np.arange(lengths.size, dtype=np.int64), lengths),
+        "index": np.arange(n, dtype=np.int64),
+        "task_index": np.full(n, task_index, dtype=np.int64),
+    }
+
+
+def _arrow_table(columns: dict[str, np.ndarray], lo: int, hi: int, schema):
+    import pyarrow as pa
+
+    arrays = []
+    for field in schema:
+        col = columns[field.name][lo:hi]
+        if col.ndim == 2:
+            flat = pa.array(col.reshape(-1), type=field.type.value_type)
+            arrays.append(pa.FixedSizeListArray.from_arrays(flat, col.shape[1]))
+        else:
+            arrays.append(pa.array(col, type=field.type))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _write_bulk(ds, t: Transitions, bounds: np.ndarray, task_text: str,
+                progress: Callable[[int], None] | None) -> None:
+    """Frames as whole Arrow tables per data file; metadata through lerobot's metadata API."""
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import compute_episode_stats
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
+    from lerobot.datasets.utils import update_chunk_file_indices
+
+    meta = ds.meta
+    meta.save_episode_tasks([task_text])
+    columns = _episode_columns(t, bounds, meta.fps, meta.get_task_index(task_text))
+    schema = get_hf_features_from_features(meta.features).arrow_schema
+    lengths = np.diff(bounds)
+
+    # Split episodes into data files below data_files_size_in_mb (uncompressed estimate, as
+    # conservative as lerobot's running estimate from the compressed size).
+    bytes_per_frame = sum(c.itemsize * (c.shape[1] if c.ndim == 2 else 1)
+                          for c in columns.values())
+    max_frames = max(1, int(meta.data_files_size_in_mb * 1024 * 1024 / bytes_per_frame))
+    chunk_idx, file_idx = 0, 0
+    file_of_episode = np.zeros(lengths.size, dtype=np.int64)
+    files: list[tuple[int, int, int, int]] = []  # chunk, file, first episode, end episode
+    first, frames = 0, 0
+    for e, length in enumerate(lengths):
+        if frames and frames + length > max_frames:
+            files.append((chunk_idx, file_idx, first, e))
+            chunk_idx, file_idx = update_chunk_file_indices(chunk_idx, file_idx, meta.chunks_size)
+            first, frames = e, 0
+        frames += length
+        file_of_episode[e] = len(files)
+    files.append((chunk_idx, file_idx, first, lengths.size))
+
+    for chunk, file, e0, e1 in files:
+        path = ds.root / meta.data_path.format(chunk_index=chunk, file_index=file)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        table = _arrow_table(columns, int(bounds[e0]), int(bounds[e1]), schema)
+        pq.write_table(table, path, compression="snappy", use_dictionary=True)
+
+    stat_keys = [k for k in meta.features if meta.features[k]["dtype"] not in ("string",)]
+    for e, length in enumerate(lengths):
+        lo, hi = int(bounds[e]), int(bounds[e + 1])
+        episode = {k: columns[k][lo:hi] for k in stat_keys}
+        # lerobot's buffer holds timestamps as Python floats, so its stats are float64 ones
+        episode["timestamp"] = episode["frame_index"] / meta.fps
+        stats = compute_episode_stats(episode, meta.features)
+        chunk, file, _, _ = files[file_of_episode[e]]
+        meta.save_episode(e, int(length), [task_text], stats, {
+            "data/chunk_index": chunk, "data/file_index": file,
+            "dataset_from_index": lo, "dataset_to_index": hi})
+        if progress is not None:
+            progress(1)
+
+
+def _write_per_frame(ds, t: Transitions, bounds: np.ndarray, task_text: str,
+                     progress: Callable[[int], None] | None) -> None:
+    """LeRobot's recording path: add_frame per frame, save_episode per episode (~1 ms/frame)."""
+    obs = np.asarray(t.observation, np.float32)
+    act = np.asarray(t.action, np.float32)
+    nxt = np.asarray(t.next_observation, np.float32)
+    rew = np.asarray(t.reward, np.float32)
+    done, trunc = np.asarray(t.done, bool), np.asarray(t.truncated, bool)
+    for e in range(bounds.size - 1):
+        for i in range(int(bounds[e]), int(bounds[e + 1])):
+            ds.add_frame({"observation.state": obs[i], "action": act[i],
+                          "next.observation.state": nxt[i], "next.reward": rew[i:i + 1],
+                          "next.done": done[i:i + 1], "next.truncated": trunc[i:i + 1],
+                          "task": task_text})
+        ds.save_episode()
+        if progress is not None:
+            progress(1)
+
+
+def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | None = None,
+                  task_text: str | None = None, overwrite: bool = False, *,
+                  writer: str = "bulk", progress: Callable[[int], None] | None = None) -> Path:
+    """Write ``transitions`` as a LeRobot v3.0 dataset at ``out_dir``; returns the path.
+
+    ``task_text`` defaults to the task card's description. ``writer`` is ``"bulk"`` (whole
+    columns, fast) or ``"lerobot"`` (lerobot's per-frame ``add_frame``/``save_episode``).
+    ``progress(k)`` is called as episodes are stored. Nothing appears at ``out_dir`` unless
+    the whole dataset was written; an interrupted write (KeyboardInterrupt, SIGTERM, error)
+    removes its partial files and re-raises.
+    """
+    from rc_offline.data._lerobot import quiet_lerobot
+
+    if writer not in ("bulk", "lerobot"):
+        raise ValueError(f"writer must be 'bulk' or 'lerobot', got {writer!r}")
+    out_dir = Path(out_dir).absolute()
+    robot, task = cards_of(transitions.metadata)
+    fps = fps_of(robot)
+    task_text = task_text or task.description
+    repo_id = repo_id or default_repo_id(out_dir)
+    bounds = episode_bounds(transitions)
+    with writer_lock(out_dir), sigterm_as_interrupt():
+        check_free(out_dir, overwrite)
+        _remove_stale_partials(out_dir)
+        tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        ds = None
+        try:
+            quiet_lerobot()
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+            ds = LeRobotDataset.create(repo_id, fps=fps, features=dataset_features(), root=tmp,
+                                       robot_type=robot.name, use_videos=False)
+            if writer == "bulk":
+                _write_bulk(ds, transitions, bounds, task_text, progress)
+            else:
+                _write_per_frame(ds, transitions, bounds, task_text, progress)
+            ds.finalize()
+            meta = rc_metadata(transitions, robot, task, task_text)
+            (tmp / RC_META_PATH).write_text(json.dumps(meta, indent=2) + "\n")
+            dataset_card(ds.meta.info, meta, repo_id).save(tmp / "README.md")
+            _replace(tmp, out_dir)
+        except BaseException:  # Ctrl-C, SIGTERM, errors: leave nothing half-written
+            if ds is not None:  # flush lerobot's buffers now, or its __del__ writes into tmp later
+                with contextlib.suppress(Exception):
+                    ds.finalize()
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return out_dir
+
+
+def check_free(out_dir: Path, overwrite: bool) -> None:
+    """Refuse an existing output unless ``overwrite``."""
+    if Path(out_dir).exists() and not overwrite:
+        raise RcOfflineError(f"{out_dir}: already exists; pass --overwrite to replace it or "
+                             "choose another --out")
+
+
+def _replace(tmp: Path, out_dir: Path) -> None:
+    """Rename ``tmp`` to ``out_dir``, moving an existing ``out_dir`` aside first."""
+    old = None
+    if out_dir.exists() or out_dir.is_symlink():
+        old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out_dir, old)
+    os.replace(tmp, out_dir)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)

@@ -1,0 +1,220 @@
+"""MCAP interchange (Foxglove, ROS 2 tool chain): dataset -> MCAP -> dataset, exactly.
+
+One channel per stream, JSON-schema encoded messages (``jsonschema``/``json``):
+
+- ``/rc_offline/state``       observation.state (10) of each transition
+- ``/rc_offline/action``      action (2)
+- ``/rc_offline/next_state``  next.observation.state (10): the last one of a truncated
+  episode is not the next frame's state, so it travels on its own
+- ``/rc_offline/reward``      next.reward, next.done, next.truncated
+- ``/rc_offline/goal``        the goal (x, y), logged when it changes (episode start)
+- ``/rc_offline/episode``     episode markers: ``start`` and ``end`` (length, return)
+
+Every frame message carries ``episode_index``, ``frame_index`` and ``timestamp``. Log times
+are the dataset timestamps laid end to end: episode e starts where episode e-1 ended, so
+``log_time = (first frame of e + round(timestamp * fps)) * 1e9 / fps`` in ns. The dataset's
+``meta/rc_offline.json`` (robot and task cards, policy, seed) is an MCAP metadata record.
+Floats go through JSON as float64 reprs of float32 values, so import is bit-exact.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from rc_offline.errors import RcOfflineError
+
+PREFIX = "/rc_offline"
+METADATA_NAME = "rc_offline"
+PROFILE = ""  # no ROS profile: plain JSON channels
+
+
+def _vector(n: int, doc: str) -> dict:
+    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
+            "description": doc}
+
+
+_FRAME = {"episode_index": {"type": "integer"}, "frame_index": {"type": "integer"},
+          "timestamp": {"type": "number", "description": "s since episode start"}}
+
+
+def _schema(title: str, fields: dict) -> dict:
+    props = {**_FRAME, **fields}
+    return {"title": title, "type": "object", "properties": props, "required": list(props)}
+
+
+def stream_schemas(observation_names: list[str], action_names: list[str]) -> dict[str, dict]:
+    """JSON schemas of the channels, by topic suffix."""
+    obs_doc = "observation: " + ", ".join(observation_names)
+    return {
+        "state": _schema("rc_offline.State", {"state": _vector(10, obs_doc)}),
+        "action": _schema("rc_offline.Action",
+                          {"action": _vector(2, "action: " + ", ".join(action_names))}),
+        "next_state": _schema("rc_offline.NextState", {"next_state": _vector(10, obs_doc)}),
+        "reward": _schema("rc_offline.Reward", {
+            "reward": {"type": "number"}, "done": {"type": "boolean"},
+            "truncated": {"type": "boolean"}}),
+        "goal": _schema("rc_offline.Goal", {"goal": _vector(2, "goal x, y in m")}),
+        "episode": {"title": "rc_offline.EpisodeMarker", "type": "object", "properties": {
+            "episode_index": {"type": "integer"},
+            "event": {"type": "string", "enum": ["start", "end"]},
+            "length": {"type": "integer"}, "return": {"type": "number"}},
+            "required": ["episode_index", "event", "length", "return"]},
+    }
+
+
+def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False,
+                progress: Callable[[int], None] | None = None) -> Path:
+    """Write ``dataset`` (a directory or local repo id) to the MCAP file ``out``."""
+    from mcap.writer import CompressionType, Writer
+
+    from rc_offline.data.buffer import load_dataset
+
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise RcOfflineError(f"{out}: already exists; pass --overwrite or choose another file")
+    buf = load_dataset(dataset, observation_names=None)
+    (source,) = buf.sources
+    meta = source.metadata
+    fps = source.fps
+    obs, act = buf.observation.numpy(), buf.action.numpy()
+    nxt, rew = buf.next_observation.numpy(), buf.reward.numpy()
+    done, trunc = buf.done.numpy(), buf.truncated.numpy()
+    ep, fr, ts = buf.episode_index.numpy(), buf.frame_index.numpy(), buf.timestamp.numpy()
+    n = len(buf)
+    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+    bounds = np.r_[starts, n]
+    # log time: episode start (frames laid end to end) + the stored timestamp, snapped to
+    # the 1/fps grid (float32 timestamps are off by up to ~100 ns; LeRobot checks the grid)
+    first = np.repeat(starts, np.diff(bounds)).astype(np.int64)
+    ticks = first + np.round(ts.astype(np.float64) * fps).astype(np.int64)
+    log_ns = ticks * 10**9 // fps
+    returns = np.add.reduceat(rew.astype(np.float64), starts)
+
+    # float32 -> Python float keeps the exact value; tolist() is the fast way there
+    obs_l, act_l, nxt_l = obs.tolist(), act.tolist(), nxt.tolist()
+    rew_l, done_l, trunc_l = rew.tolist(), done.tolist(), trunc.tolist()
+    ep_l, fr_l, ts_l, log_l = ep.tolist(), fr.tolist(), ts.tolist(), log_ns.tolist()
+    dumps = json.JSONEncoder(separators=(",", ":")).encode
+
+    tmp = out.with_name(f".{out.name}.partial")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with open(tmp, "wb") as f:
+            writer = Writer(f, compression=CompressionType.ZSTD)
+            writer.start(profile=PROFILE, library="rc-offline")
+            channels = {}
+            for name, schema in stream_schemas(meta.get("observation_names", []),
+                                               meta.get("action_names", [])).items():
+                sid = writer.register_schema(name=schema["title"], encoding="jsonschema",
+                                             data=json.dumps(schema).encode())
+                channels[name] = writer.register_channel(topic=f"{PREFIX}/{name}",
+                                                         message_encoding="json", schema_id=sid)
+            writer.add_metadata(METADATA_NAME, {
+                "rc_offline.json": json.dumps(meta), "fps": str(fps),
+                "robot_type": source.robot.name, "format": "rc-offline-mcap/1"})
+
+            def emit(channel: str, t: int, body: dict, seq: int) -> None:
+                writer.add_message(channels[channel], log_time=t, publish_time=t,
+                                   data=dumps(body).encode(), sequence=seq)
+
+            goal = None
+            for e in range(starts.size):
+                lo, hi = int(bounds[e]), int(bounds[e + 1])
+                emit("episode", log_l[lo], {"episode_index": ep_l[lo], "event": "start",
+                                            "length": hi - lo, "return": float(returns[e])}, e)
+                for i in range(lo, hi):
+                    t, head = log_l[i], {"episode_index": ep_l[i], "frame_index": fr_l[i],
+                                         "timestamp": ts_l[i]}
+                    if goal != obs_l[i][4:6]:
+                        goal = obs_l[i][4:6]
+                        emit("goal", t, {**head, "goal": goal}, i)
+                    emit("state", t, {**head, "state": obs_l[i]}, i)
+                    emit("action", t, {**head, "action": act_l[i]}, i)
+                    emit("next_state", t, {**head, "next_state": nxt_l[i]}, i)
+                    emit("reward", t, {**head, "reward": rew_l[i], "done": done_l[i],
+                                       "truncated": trunc_l[i]}, i)
+                end_t = log_l[hi - 1] + int(round(1e9 / fps))
+                emit("episode", end_t, {"episode_index": ep_l[lo], "event": "end",
+                                        "length": hi - lo, "return": float(returns[e])}, e)
+                if progress is not None:
+                    progress(1)
+            writer.finish()
+        tmp.replace(out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def read_mcap(path: str | Path):
+    """Transitions (with rc-offline metadata) from an MCAP file written by :func:`export_mcap`."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    from rc_offline.data.transitions import Transitions
+
+    path = Path(path)
+    fields = {"state": "state", "action": "action", "next_state": "next_state",
+              "reward": "reward"}
+    rows: dict[str, dict[tuple[int, int], object]] = {k: {} for k in fields}
+    flags: dict[tuple[int, int], tuple[bool, bool]] = {}
+    meta = None
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            for record in reader.iter_metadata():
+                if record.name == METADATA_NAME:
+                    meta = json.loads(record.metadata["rc_offline.json"])
+            topics = [f"{PREFIX}/{k}" for k in fields]
+            for _, channel, message in reader.iter_messages(topics=topics,
+                                                            log_time_order=False):
+                stream = channel.topic[len(PREFIX) + 1:]
+                body = json.loads(message.data)
+                key = (body["episode_index"], body["frame_index"])
+                rows[stream][key] = body[fields[stream]]
+                if stream == "reward":
+                    flags[key] = (body["done"], body["truncated"])
+    except FileNotFoundError:
+        raise RcOfflineError(f"{path}: file not found") from None
+    except (McapError, OSError, ValueError, KeyError, TypeError) as err:
+        raise RcOfflineError(f"{path}: not a readable rc-offline MCAP file "
+                             f"({err.__class__.__name__}: {str(err)[:80]})") from None
+    if meta is None:
+        raise RcOfflineError(f"{path}: no '{METADATA_NAME}' metadata record (robot/task cards); "
+                             "only MCAP files written by rc-offline export can be imported")
+    keys = sorted(rows["state"])
+    if not keys:
+        raise RcOfflineError(f"{path}: no messages on {PREFIX}/state; nothing to import")
+    for stream in ("action", "next_state", "reward"):
+        if len(rows[stream]) != len(keys) or any(k not in rows[stream] for k in keys):
+            raise RcOfflineError(f"{path}: {PREFIX}/{stream} does not have one message per "
+                                 f"{PREFIX}/state message; the log is incomplete")
+    index = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+    f32 = np.float32
+    flag = np.asarray([flags[k] for k in keys], dtype=bool).reshape(-1, 2)
+    metadata = {k: meta.get(k) for k in ("robot", "task", "policy", "seed")}
+    metadata["rc_offline_version"] = meta.get("rc_offline_version")
+    metadata.update(meta.get("extra") or {})
+    metadata["task_text"] = meta.get("task_text")
+    return Transitions(
+        observation=np.asarray([rows["state"][k] for k in keys], dtype=f32),
+        action=np.asarray([rows["action"][k] for k in keys], dtype=f32),
+        next_observation=np.asarray([rows["next_state"][k] for k in keys], dtype=f32),
+        reward=np.asarray([rows["reward"][k] for k in keys], dtype=f32),
+        done=flag[:, 0], truncated=flag[:, 1],
+        episode_index=index[:, 0], frame_index=index[:, 1], metadata=metadata)
+
+
+def import_mcap(path: str | Path, out_dir: str | Path, *, repo_id: str | None = None,
+                overwrite: bool = False) -> Path:
+    """Write the MCAP log ``path`` as a LeRobot dataset at ``out_dir``."""
+    from rc_offline.data.lerobot_io import write_dataset
+
+    transitions = read_mcap(path)
+    task_text = transitions.metadata.pop("task_text", None)
+    return write_dataset(transitions, out_dir, repo_id=repo_id, task_text=task_text,
+                         overwrite=overwrite)

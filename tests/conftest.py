@@ -1,0 +1,113 @@
+"""Shared fixture factories: real transitions from MuJoCo worlds, real LeRobot datasets on
+``tmp_path``. The Hugging Face Hub is never contacted (``HF_HUB_OFFLINE=1``)."""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+# Before anything imports huggingface_hub/datasets/lerobot: offline, quiet, isolated caches.
+_HF_TMP = Path(tempfile.mkdtemp(prefix="rc-offline-tests-hf-"))
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ["HF_HOME"] = str(_HF_TMP / "hf")
+os.environ["HF_LEROBOT_HOME"] = str(_HF_TMP / "lerobot")
+os.environ.setdefault("HF_DATASETS_DISABLE_PROGRESS_BARS", "1")
+os.environ.pop("HF_TOKEN", None)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
+
+TESTS_DIR = Path(__file__).resolve().parent
+if str(TESTS_DIR) not in sys.path:
+    sys.path.insert(0, str(TESTS_DIR))
+
+
+def random_transitions(episodes: int = 4, seed: int = 0, robot: str = "arm1",
+                       task: str = "euclid", steps: int = 50, policy: str = "random"):
+    """Transitions from ``BatchedWorlds`` stepped with uniform random actions (real MuJoCo),
+    laid out like ``rollout_transitions``: episode-major, float32 on disk."""
+    from rc_offline import __version__
+    from rc_offline.cards import card_dict, load_robot, load_task
+    from rc_offline.data.transitions import Transitions
+    from rc_offline.envs.world import BatchedWorlds
+
+    rng = np.random.default_rng(seed)
+    worlds = BatchedWorlds(robot, task, episodes, episode_steps=steps)
+    obs = worlds.reset(seed * 1000 + np.arange(episodes))
+    cols: dict[str, list] = {k: [] for k in ("obs", "act", "next", "rew", "done", "trunc")}
+    for _ in range(steps):
+        action = rng.uniform(-1.0, 1.0, (episodes, 2))
+        next_obs, reward, terminated, truncated = worlds.step(action)
+        for k, v in zip(cols, (obs, action, next_obs, reward, terminated, truncated),
+                        strict=True):
+            cols[k].append(v)
+        obs = next_obs
+
+    def flat(k: str) -> np.ndarray:  # (T, B, ...) -> (B*T, ...)
+        a = np.swapaxes(np.stack(cols[k]), 0, 1)
+        return a.reshape(episodes * steps, *a.shape[2:])
+
+    return Transitions(
+        observation=flat("obs"), action=flat("act"), next_observation=flat("next"),
+        reward=flat("rew"), done=flat("done"), truncated=flat("trunc"),
+        episode_index=np.repeat(np.arange(episodes, dtype=np.int64), steps),
+        frame_index=np.tile(np.arange(steps, dtype=np.int64), episodes),
+        metadata={"robot": card_dict(load_robot(robot)), "task": card_dict(load_task(task)),
+                  "policy": policy, "seed": seed, "rc_offline_version": __version__})
+
+
+@pytest.fixture
+def make_transitions():
+    """Factory: ``make_transitions(episodes=4, seed=0, robot='arm1', task='euclid')``."""
+    return random_transitions
+
+
+@pytest.fixture
+def make_dataset(tmp_path):
+    """Factory writing a real LeRobot dataset under ``tmp_path``; returns its path."""
+    from rc_offline.data.lerobot_io import write_dataset
+
+    def make(name: str = "ds", episodes: int = 4, seed: int = 0, robot: str = "arm1",
+             task: str = "euclid", steps: int = 50, **kwargs) -> Path:
+        t = random_transitions(episodes, seed, robot, task, steps)
+        return write_dataset(t, tmp_path / name, **kwargs)
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory) -> Path:
+    """A 6-episode arm1/euclid dataset shared by read-only tests (do not modify it)."""
+    from rc_offline.data.lerobot_io import write_dataset
+
+    root = tmp_path_factory.mktemp("shared") / "arm1-euclid-random"
+    return write_dataset(random_transitions(6, seed=1), root)
+
+
+@pytest.fixture
+def rollout_or_random(monkeypatch):
+    """Make ``collect`` use real rollouts when rc_offline.envs.rollout exists, else the
+    random-action factory above."""
+    import importlib.util
+
+    from rc_offline.data import commands
+
+    if importlib.util.find_spec("rc_offline.envs.rollout") is None:
+        def fake(robot, task, policy, episodes, seed, batch=64, progress=None):
+            t = random_transitions(episodes, seed, robot, task, policy=policy)
+            if progress is not None:
+                progress(episodes)
+            return t
+
+        monkeypatch.setattr(commands, "_rollout_transitions", fake)
+    return commands
+
+
+def pytest_configure(config):
+    # lerobot re-enables datasets' progress bars after loading; the env var above wins
+    config.addinivalue_line("filterwarnings", "ignore:Cannot enable progress bars")
