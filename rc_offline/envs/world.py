@@ -125,11 +125,15 @@ class BatchedWorlds:
         self._vec = np.zeros((n, 2))
         self._t = 0
 
-    def reset(self, seeds: list[int] | np.ndarray) -> np.ndarray:
+    def reset(self, seeds: list[int] | np.ndarray, goals: np.ndarray | None = None) -> np.ndarray:
+        """Reset every world; ``goals`` (n, 2) overrides the task's goals (goals do not
+        affect dynamics, so a source world may be rolled out with target-task goals)."""
         if len(seeds) != self.n:
             raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
         for i, (data, seed) in enumerate(zip(self.datas, seeds, strict=True)):
             qpos, qvel = initial_state(self.model, self.task, np.random.default_rng(int(seed)))
+            if goals is not None:
+                qpos[-2:] = goals[i]
             data.qpos[:], data.qvel[:], data.time = qpos, qvel, 0.0
             mujoco.mj_forward(self.model, data)
             self._obs[i] = observe(data, self._tip, self._target)

@@ -44,8 +44,12 @@ class TransferConfig:
                          "none", choices=("none", "target", "source"))
     source: list[str] = spec("source dataset paths or repo ids (collected if the default is "
                              "missing)", [DEFAULT_SOURCE])
-    source_online: bool = spec("step the source world freely instead of a fixed dataset "
-                               "(its rollouts are logged as a LeRobot dataset)", False)
+    source_online: bool = spec("also step the source world freely with the current policy "
+                               "(the paper's Algorithm 1; rollouts logged as a LeRobot "
+                               "dataset in the run directory)", False)
+    source_envs: int = spec("source worlds stepped together in online mode", 8, min=1)
+    source_steps_per_update: float = spec("online source transitions per SAC update", 1.0,
+                                          min=0.0)
     source_robot: str = spec("source robot card (read from the dataset when offline)", "arm1")
     source_task: str = spec("source task card (read from the dataset when offline)", "euclid")
     robot: str = spec("target robot card", "arm2")

@@ -126,11 +126,27 @@ class TransferRun:
         self.reward_model = self._make_reward_model() if (
             self.comp.task and config.target_reward_model) else None
         self.updates = 0
-        self.start_updates = 0 if config.baseline == "target" else config.start_updates
+        self.start_updates = 0 if config.baseline == "target" else min(config.start_updates,
+                                                                        config.updates // 5)
         self.target_every = self._target_every(budget)
         self.abs_delta_ema = 1.0
         self.wall_s = 0.0
         self.refs = references(self.robot, self.task, config.eval_episodes)
+        self.online, self.source_every = self._make_online()
+        self._reward_stats_size = 16
+
+    def _make_online(self):
+        """The free source simulator (online mode), stepped every ``source_every`` updates."""
+        cfg = self.config
+        if not cfg.source_online or self.source is None or cfg.source_steps_per_update <= 0:
+            return None, 0
+        from rc_offline.transfer.online import OnlineSource
+
+        n = cfg.source_envs
+        every = max(1, round(n / cfg.source_steps_per_update))
+        self.source.reserve(n * (cfg.updates // every + 1))
+        goal_task = self.task if self.comp.task else self.source.task
+        return OnlineSource(self.source, goal_task, n, self.seed), every
 
     # -- set-up -----------------------------------------------------------------------------
     def _bc_weight(self) -> float:
@@ -157,7 +173,7 @@ class TransferRun:
     def _make_reward_model(self):
         from rc_offline.compensation.task import RewardModel
 
-        return RewardModel(device=self.device)
+        return RewardModel(ACTION_DIM, device=self.device)
 
     # -- one update ---------------------------------------------------------------------------
     def _take_target_step(self) -> None:
@@ -258,15 +274,28 @@ class TransferRun:
                                       tb.obs[t], tb.action[t], tb.next_obs[t])
         return {"classifier_loss": out["loss"], "acc_sa": out["acc_sa"], "acc_sas": out["acc_sas"]}
 
+    def _update_reward_model(self) -> dict[str, torch.Tensor]:
+        """Fit r_tgt on the budgeted target transitions (for targets without a formula);
+        input statistics are refreshed each time the target data doubles."""
+        tb = self.target_buffer
+        if tb.size < 32 or self.updates % 10:
+            return {}
+        if tb.size >= 2 * self._reward_stats_size:
+            self.reward_model.set_input_stats(tb.obs[: tb.size], tb.action[: tb.size],
+                                              tb.next_obs[: tb.size])
+            self._reward_stats_size = tb.size
+        idx = tb.indices(256, self.generator)
+        return self.reward_model.update(tb.obs[idx], tb.action[idx], tb.next_obs[idx],
+                                        tb.reward[idx])
+
     def step(self) -> dict[str, torch.Tensor]:
         if self._due_target_step():
             self._take_target_step()
+        if self.online is not None and self.updates % self.source_every == 0:
+            self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
         metrics = dict(self._update_classifiers())
-        if self.reward_model is not None and self.target_buffer.size >= 32 and self.updates % 10 == 0:
-            tb = self.target_buffer
-            idx = tb.indices(min(256, tb.size * 4), self.generator)
-            metrics["reward_model_loss"] = self.reward_model.update(
-                tb.obs[idx], tb.action[idx], tb.next_obs[idx], tb.reward[idx])
+        if self.reward_model is not None:
+            metrics.update(self._update_reward_model())
         batch, stats = self._batch()
         metrics.update(self.agent.update(batch))
         metrics.update(stats)
@@ -287,6 +316,8 @@ class TransferRun:
         if self.reward_model is not None:
             out.update({f"reward_model.{k}": v for k, v in self.reward_model.state_dict().items()})
         out.update(self.target_buffer.tensors())
+        if self.online is not None:
+            out.update(self.source.online_tensors())
         out["rng.torch"] = torch.get_rng_state()
         out["rng.generator"] = self.generator.get_state()
         return out
@@ -308,6 +339,8 @@ class TransferRun:
                 {k[13:]: v for k, v in tensors.items() if k.startswith("reward_model.")})
         if "target_buffer.obs" in tensors:
             self.target_buffer.load(tensors)
+        if self.online is not None:  # online episodes restart; the buffer is kept
+            self.source.load_online(tensors)
         torch.set_rng_state(tensors["rng.torch"])
         self.generator.set_state(tensors["rng.generator"])
         self.updates = int(meta["updates"])
@@ -324,8 +357,10 @@ class TransferRun:
         if self.updates == 0:
             self._log({"updates": 0, **self._empty_train_metrics(), **self.evaluate()},
                       last_time, last_updates)
+        # latest value of every training metric (some are not computed on every update)
+        metrics: dict[str, torch.Tensor] = {}
         while self.updates < cfg.updates:
-            metrics = self.step()
+            metrics.update(self.step())
             bar.update(1)
             if self.updates % cfg.eval_every == 0 or self.updates == cfg.updates:
                 row = {"updates": self.updates, **metrics_to_floats(metrics), **self.evaluate()}
@@ -336,7 +371,18 @@ class TransferRun:
             if self.updates % cfg.checkpoint_every == 0 or self.updates == cfg.updates:
                 self.save_checkpoint()
         bar.close()
+        if self.online is not None:
+            self._log_online_rollouts()
         return self.summary(latest)
+
+    def _log_online_rollouts(self) -> None:
+        from rc_offline import __version__
+        from rc_offline.cards import card_dict
+
+        meta = {"robot": card_dict(self.source.robot), "task": card_dict(self.source.task),
+                "policy": "online-sac (current transfer policy)", "seed": self.seed,
+                "rc_offline_version": __version__}
+        self.online.write_dataset(self.rundir.path / "source_rollouts", meta)
 
     def _empty_train_metrics(self) -> dict:
         return {}
@@ -357,6 +403,7 @@ class TransferRun:
             "target_world": f"{self.robot.name}/{self.task.name}",
             "source_world": None if self.source is None else self.source.name,
             "target_budget": self.target.target_budget, "target_steps_used": self.target.used,
+            "source_online_steps": 0 if self.online is None else self.online.steps,
             "updates": self.updates, "final_return": latest.get("eval_return"),
             "final_score": latest.get("eval_score"), "final_success": latest.get("eval_success"),
             "expert_return": self.refs.expert, "floor_return": self.refs.floor,

@@ -15,9 +15,15 @@ from rc_offline.transfer.config import DEFAULT_SOURCE, TransferConfig
 DEFAULT_SOURCE_WORLD = ("arm1", "euclid", "mixed", 1000)
 
 
+_FIELDS = ("obs", "action", "reward", "next_obs", "done")
+
+
 @dataclass
 class SourceData:
-    """The source buffer the learner trains on with compensated rewards."""
+    """The source buffer the learner trains on with compensated rewards.
+
+    Tensors may be preallocated beyond ``size`` (online mode appends rollouts in place).
+    """
 
     obs: torch.Tensor
     action: torch.Tensor
@@ -27,12 +33,46 @@ class SourceData:
     robot: RobotCard
     task: TaskCard
     name: str
+    size: int = -1
+    fixed_size: int = -1  # transitions from the fixed dataset (the rest are online rollouts)
+
+    def __post_init__(self) -> None:
+        if self.size < 0:
+            self.size = int(self.obs.shape[0])
+        if self.fixed_size < 0:
+            self.fixed_size = self.size
 
     def __len__(self) -> int:
-        return int(self.obs.shape[0])
+        return self.size
 
     def indices(self, n: int, generator: torch.Generator) -> torch.Tensor:
-        return torch.randint(0, len(self), (n,), generator=generator, device=self.obs.device)
+        return torch.randint(0, self.size, (n,), generator=generator, device=self.obs.device)
+
+    def reserve(self, extra: int) -> None:
+        """Grow capacity by ``extra`` transitions once, so appends never reallocate."""
+        for name in _FIELDS:
+            old = getattr(self, name)
+            new = torch.zeros((self.size + extra, *old.shape[1:]), dtype=old.dtype,
+                              device=old.device)
+            new[: self.size] = old[: self.size]
+            setattr(self, name, new)
+
+    def append(self, **columns: torch.Tensor) -> None:
+        n = int(columns["obs"].shape[0])
+        if self.size + n > self.obs.shape[0]:
+            raise RuntimeError("source buffer capacity exceeded; reserve() more")
+        for name in _FIELDS:
+            getattr(self, name)[self.size: self.size + n] = columns[name]
+        self.size += n
+
+    def online_tensors(self) -> dict[str, torch.Tensor]:
+        """The appended (online) part, for checkpoints."""
+        return {f"online.{k}": getattr(self, k)[self.fixed_size: self.size] for k in _FIELDS}
+
+    def load_online(self, tensors: dict[str, torch.Tensor]) -> None:
+        self.size = self.fixed_size
+        if "online.obs" in tensors:
+            self.append(**{k: tensors[f"online.{k}"] for k in _FIELDS})
 
 
 def ensure_default_source(path: Path, quiet: bool = False) -> None:

@@ -1,0 +1,112 @@
+"""Algorithm 1 end to end with tiny sizes: run directory, exact budget, baselines, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+import torch
+
+from rc_offline.cli import main
+from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.single import TransferRun, load_policy, run_transfer
+
+TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2,
+            checkpoint_every=30, start_updates=10, classifier_warmup=10)
+
+
+def test_compensated_run_writes_complete_run_directory(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan", **TINY)
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "run", progress=False)
+    assert out == tmp_path / "run" and not (tmp_path / "run.partial").exists()
+    for name in ("config.yaml", "metrics.csv", "checkpoint.safetensors", "summary.json",
+                 "learning_curve.png"):
+        assert (out / name).exists(), name
+    metrics = pd.read_csv(out / "metrics.csv")
+    assert list(metrics["updates"]) == [0, 30, 60]
+    assert metrics["target_steps"].iloc[-1] == 40 == summary["target_steps_used"]
+    assert summary["compensation"] == {"dynamics": True, "task": True, "notes": []}
+    assert metrics["delta_r_task"].notna().iloc[-1] and metrics["delta_r_dynamics"].notna().iloc[-1]
+    assert json.loads((out / "summary.json").read_text())["final_score"] == pytest.approx(
+        metrics["eval_score"].iloc[-1])
+
+
+def test_budget_is_exact_and_evaluation_never_buffered(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2)
+    config = TransferConfig(source=[str(source)], robot="arm2", task="euclid", **TINY)
+    from rc_offline.transfer.rundir import RunDirectory
+
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    run.run()
+    assert run.target.used == run.target_buffer.size == 40
+    # evaluations ran 3 times x 2 episodes x 50 steps; none of it is in the buffer
+    assert run.target_buffer.size == config.budget
+
+
+def test_target_baseline_needs_no_source(tmp_path):
+    config = TransferConfig(baseline="target", source=[], robot="arm1", task="euclid", **TINY)
+    _, summary = run_transfer(config, seed=1, out=tmp_path / "t", progress=False)
+    assert summary["source_world"] is None and summary["target_steps_used"] == 40
+
+
+def test_source_baseline_takes_no_target_steps(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2)
+    config = TransferConfig(baseline="source", source=[str(source)], robot="arm2", **TINY)
+    _, summary = run_transfer(config, seed=0, out=tmp_path / "s", progress=False)
+    assert summary["target_steps_used"] == 0 and summary["target_budget"] == 0
+
+
+def test_same_robot_turns_dynamics_compensation_off(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan", **TINY)
+    _, summary = run_transfer(config, seed=0, out=tmp_path / "v3", progress=False)
+    assert summary["compensation"]["dynamics"] is False and summary["compensation"]["task"]
+
+
+def test_checkpoint_round_trip_reproduces_actions(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2)
+    config = TransferConfig(source=[str(source)], robot="arm2", task="euclid", **TINY)
+    out, _ = run_transfer(config, seed=0, out=tmp_path / "c", progress=False)
+    a, b = load_policy(out), load_policy(out)
+    obs = torch.randn(8, 10).numpy()
+    assert (a.act(obs, deterministic=True) == b.act(obs, deterministic=True)).all()
+
+
+def test_cli_transfer_and_evaluate(tmp_path, capsys):
+    run = tmp_path / "cli"
+    argv = ["transfer", "--baseline", "target", "--robot", "arm1", "--task", "euclid",
+            "--updates", "40", "--budget", "30", "--batch-size", "32", "--eval-every", "20",
+            "--eval-episodes", "2", "--out", str(run), "--quiet"]
+    assert main(argv) == 0
+    assert "normalised score" in capsys.readouterr().out
+    assert main(["evaluate", str(run), "--robot", "arm2", "--task", "manhattan",
+                 "--episodes", "2"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["world"] == "arm2/manhattan" and result["episodes"] == 2
+    assert main(argv) == 2  # exists: refused without --overwrite
+    assert "run directory exists" in capsys.readouterr().err
+
+
+def test_cli_bad_budget_is_one_line(capsys):
+    assert main(["transfer", "--budget", "lots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "not a number of steps" in err
+
+
+def test_learned_target_reward_and_online_source(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2)
+    config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan",
+                            target_reward_model=True, source_online=True, source_envs=2,
+                            **{**TINY, "updates": 120, "eval_every": 60})
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "rm", progress=False)
+    metrics = pd.read_csv(out / "metrics.csv")
+    assert metrics["reward_model_loss"].notna().iloc[-1]
+    # 1 online source transition per update: 2 worlds stepped every 2nd update -> 120 steps,
+    # 60 per world, so one finished 50-step episode each is logged
+    assert summary["source_online_steps"] == 120
+    from rc_offline.data.buffer import load_dataset
+
+    logged = load_dataset(out / "source_rollouts")
+    assert len(logged) == 100 and logged.robot.name == "arm1"
