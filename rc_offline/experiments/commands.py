@@ -1,0 +1,91 @@
+"""CLI subcommands of the experiments domain: ``run``, ``report`` and ``recipes``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rc_offline.errors import RcOfflineError
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("run", help="run every variant and seed of a recipe (resumable)",
+                       description="Run a recipe of SPEC section 6: collects missing source "
+                       "datasets, then runs each variant x seed as its own process into "
+                       "runs/<recipe>/<variant>/seed<k>/. Finished runs are skipped, "
+                       "interrupted ones resumed; a second `run` skips runs that are locked.")
+    r.add_argument("recipe", help="recipe file (recipes/v5a.yaml) or name (v5a)")
+    r.add_argument("--seeds", type=int, default=None,
+                   help="seeds per variant, 0..N-1 (default: the recipe's, usually 5)")
+    r.add_argument("--jobs", type=int, default=1,
+                   help="runs at a time, one torch thread each (default 1)")
+    r.add_argument("--updates", type=int, default=None,
+                   help="override every run's SAC updates for a quick look (start_updates, "
+                   "eval_every and checkpoint_every scale with it)")
+    r.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs/")
+    r.add_argument("--datasets-dir", type=Path, default=Path("datasets"),
+                   help="where source datasets are found or collected (default datasets/)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="validate the recipe and list its runs; run nothing")
+    r.set_defaults(handler=cmd_run)
+
+    p = sub.add_parser("report", help="figures and a results table of finished recipe runs",
+                       description="For each recipe folder under RUNS: <out>/<recipe>.png "
+                       "(learning curves, x = target steps, mean +- std over seeds) and "
+                       "<out>/results.md (final scores, success, gap closed).")
+    p.add_argument("runs", type=Path, nargs="?", default=Path("runs"),
+                   help="runs folder (default runs/) or one recipe's folder")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="default reports/")
+    p.add_argument("--recipe", action="append", default=None,
+                   help="only this recipe (repeatable)")
+    p.set_defaults(handler=cmd_report)
+
+    ls = sub.add_parser("recipes", help="list the shipped recipes")
+    ls.set_defaults(handler=cmd_recipes)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rc_offline.experiments.recipes import load_recipe
+    from rc_offline.experiments.runner import run_recipe
+
+    loaded = load_recipe(args.recipe, datasets_dir=args.datasets_dir)
+    if args.dry_run:
+        specs = loaded.expand(args.runs_dir, seeds=args.seeds, updates=args.updates)
+        for s in specs:
+            c = s.config
+            print(f"{s.out_dir}  {c.algorithm}/{c.baseline}  {','.join(c.source) or '-'} -> "
+                  f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}")
+        print(f"{loaded.id}: {len(specs)} runs")
+        return 0
+    result = run_recipe(loaded, args.runs_dir, seeds=args.seeds, jobs=args.jobs,
+                        updates=args.updates, datasets_dir=args.datasets_dir)
+    done = len(result.results) - len(result.failed)
+    print(f"{loaded.id}: {done} runs finished now, {result.counts['finished']} were already "
+          f"finished, {result.counts['locked']} locked elsewhere, {len(result.failed)} failed")
+    if result.failed:
+        first = result.failed[0]
+        raise RcOfflineError(f"{len(result.failed)} run(s) failed, e.g. {first.spec.label}: "
+                             f"{first.error} (log {first.spec.out_dir}.log)")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from rc_offline.experiments.report import write_report
+
+    written, tables = write_report(args.runs, args.out, recipes=args.recipe)
+    for recipe, table in tables.items():
+        print(f"{recipe}: {len(table)} variants, {int(table['n_seeds'].sum())} runs")
+    for path in written:
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_recipes(args: argparse.Namespace) -> int:
+    from rc_offline.experiments.recipes import list_recipes, load_recipe
+
+    for name in list_recipes():
+        loaded = load_recipe(name)
+        r = loaded.recipe
+        print(f"{name:5s} {r.algorithm:8s} {len(r.variants)} variants x {r.seeds} seeds  "
+              f"{r.title}")
+    return 0

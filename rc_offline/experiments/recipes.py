@@ -1,0 +1,291 @@
+"""Recipes: one YAML per experiment of SPEC section 6, expanded into one run per variant and seed.
+
+A recipe names its source datasets (collected on demand into ``datasets/``), its target
+world(s), the algorithm, the low/high-resource budgets, TransferConfig settings shared by
+all variants, the variants themselves (each a small override of TransferConfig fields) and
+the number of seeds. Every variant is resolved into a validated :class:`TransferConfig` when
+the recipe is loaded, so a bad recipe fails with one line before anything runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+from rc_offline.config import from_mapping, read_yaml, spec
+from rc_offline.errors import RcOfflineError, suggest
+from rc_offline.transfer.config import TransferConfig, parse_budget
+
+RECIPES_DIR = Path(os.environ.get("RC_OFFLINE_RECIPES",
+                                  Path(__file__).resolve().parents[2] / "recipes"))
+DEFAULT_EPISODES = 1000  # the size of the default source dataset (datasets/arm1-euclid-mixed)
+SAFE_NAME = re.compile(r"[a-z0-9][a-z0-9_]*")
+# set by the recipe's own fields (algorithm, sources, targets), not by its shared config
+RECIPE_LEVEL = ("algorithm", "source", "robot", "task")
+TRANSFER_FIELDS = [f.name for f in dataclasses.fields(TransferConfig)]
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetSpec:
+    """A source dataset: collected with a behaviour policy if it is not on disk yet."""
+
+    robot: str = spec("robot card the data was collected on")
+    task: str = spec("task card (reward, goals) the data was collected on")
+    policy: str = spec("behaviour policy: expert, noisy-expert, mixed, random, zero, human-like",
+                       "mixed")
+    episodes: int = spec("episodes of 50 steps", DEFAULT_EPISODES, min=1)
+    seed: int = spec("collection seed", 0, min=0)
+
+    @property
+    def name(self) -> str:
+        """``<robot>-<task>-<policy>[-<episodes>][-s<seed>]`` (defaults left out)."""
+        name = f"{self.robot}-{self.task}-{self.policy}"
+        if self.episodes != DEFAULT_EPISODES:
+            name += f"-{self.episodes}"
+        if self.seed != 0:
+            name += f"-s{self.seed}"
+        return name
+
+    def path(self, datasets_dir: str | Path = "datasets") -> Path:
+        return Path(datasets_dir) / self.name
+
+
+@dataclasses.dataclass(frozen=True)
+class World:
+    """A (robot, task) pair."""
+
+    robot: str = spec("robot card")
+    task: str = spec("task card")
+
+    def __str__(self) -> str:
+        return f"{self.robot}/{self.task}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Budgets:
+    """Target budgets the variants refer to by name (``budget: low_r``)."""
+
+    low_r: int = spec("low-resource target budget in steps", 1000, min=0)
+    high_r: int = spec("high-resource target budget in steps ('one-to-one': equal to the "
+                       "updates)", 10_000, min=0)
+
+
+@dataclasses.dataclass(kw_only=True)
+class Recipe:
+    """One experiment: variants x seeds runs of the transfer, written under runs/<id>/."""
+
+    id: str = spec("recipe id, the runs/<id>/ folder and the legend prefix, e.g. v5a")
+    title: str = spec("one line shown above the figure")
+    description: str = spec("what the experiment measures, as in the paper")
+    algorithm: str = spec("single (Alg. 1), cotrain (Alg. 2) or multi (Alg. 3)",
+                          choices=("single", "cotrain", "multi"))
+    sources: list[DatasetSpec] = spec("source datasets (each robot, task, policy, episodes, "
+                                      "seed); variants pick them by name", [])
+    targets: list[World] = spec("target world(s); the first is the default of every variant")
+    variants: dict = spec("variant name -> TransferConfig overrides (budget/updates may name "
+                          "a budget: low_r, high_r)")
+    budgets: Budgets = spec("the named target budgets", Budgets())
+    config: dict = spec("TransferConfig settings shared by every variant", {})
+    seeds: int = spec("seeds per variant (0 .. seeds-1)", 5, min=1)
+
+    def validate(self) -> None:
+        if not SAFE_NAME.fullmatch(self.id):
+            raise ValueError(f"field 'id' must be lower-case letters, digits and _, got {self.id!r}")
+        if not self.targets:
+            raise ValueError("field 'targets' is empty; name at least one (robot, task)")
+        if not self.variants:
+            raise ValueError("field 'variants' is empty; name at least one variant")
+        for key in self.config:
+            if key in RECIPE_LEVEL:
+                raise ValueError(f"field 'config': {key!r} is set by the recipe's "
+                                 "algorithm/sources/targets fields, not here")
+            if key not in TRANSFER_FIELDS:
+                raise ValueError(f"field 'config': unknown TransferConfig field {key!r} "
+                                 f"({suggest(str(key), TRANSFER_FIELDS)})")
+        names = [s.name for s in self.sources]
+        if len(set(names)) != len(names):
+            raise ValueError("field 'sources' lists the same dataset twice")
+        for name, overrides in self.variants.items():
+            if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
+                raise ValueError(f"variant {name!r}: names are lower-case letters, digits and _")
+            if overrides is not None and not isinstance(overrides, dict):
+                raise ValueError(f"variant {name!r} must be a mapping of TransferConfig "
+                                 f"fields, got {overrides!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run of a recipe: the directory ``out_dir`` it writes, from (config, seed)."""
+
+    recipe_id: str
+    variant: str
+    seed: int
+    config: TransferConfig
+    out_dir: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.recipe_id}/{self.variant}/seed{self.seed}"
+
+
+# -- loading ----------------------------------------------------------------------------------
+def list_recipes(recipes_dir: Path = RECIPES_DIR) -> list[str]:
+    """Ids of the shipped recipes."""
+    return sorted(p.stem for p in Path(recipes_dir).glob("*.yaml"))
+
+
+def recipe_path(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR) -> Path:
+    """``v5a`` -> ``recipes/v5a.yaml``; a path is used as is."""
+    candidate = Path(name_or_path)
+    if candidate.suffix in (".yaml", ".yml") or candidate.exists():
+        if not candidate.exists():
+            raise RcOfflineError(f"{candidate}: recipe file not found")
+        return candidate
+    path = Path(recipes_dir) / f"{name_or_path}.yaml"
+    if not path.exists():
+        name = str(name_or_path)
+        raise RcOfflineError(f"unknown recipe {name!r}: {suggest(name, list_recipes(recipes_dir))}")
+    return path
+
+
+class LoadedRecipe:
+    """A validated recipe with its source file and every variant's resolved TransferConfig."""
+
+    def __init__(self, recipe: Recipe, path: Path, configs: dict[str, TransferConfig]):
+        self.recipe, self.path, self.configs = recipe, path, configs
+
+    @property
+    def id(self) -> str:
+        return self.recipe.id
+
+    def expand(self, runs_dir: str | Path = "runs", seeds: int | None = None,
+               updates: int | None = None) -> list[RunSpec]:
+        """Runs ordered seed-major (every variant's seed 0 first), so partial results
+        already cover all variants. ``updates`` shortens every run for a quick look,
+        scaling start_updates, eval_every and checkpoint_every with it."""
+        n_seeds = self.recipe.seeds if seeds is None else seeds
+        if n_seeds < 1:
+            raise RcOfflineError(f"--seeds must be >= 1, got {n_seeds}")
+        if updates is not None and updates < 1:
+            raise RcOfflineError(f"--updates must be >= 1, got {updates}")
+        root = Path(runs_dir) / self.id
+        specs = []
+        for seed in range(n_seeds):
+            for variant, config in self.configs.items():
+                if updates is not None:
+                    config = shortened(config, updates)
+                specs.append(RunSpec(self.id, variant, seed, config,
+                                     root / variant / f"seed{seed}"))
+        return specs
+
+    def datasets(self, datasets_dir: str | Path = "datasets") -> list[tuple[DatasetSpec, Path]]:
+        return [(s, s.path(datasets_dir)) for s in self.recipe.sources]
+
+
+def shortened(config: TransferConfig, updates: int) -> TransferConfig:
+    """The same run with ``updates`` updates; schedule fields scale with it."""
+    factor = updates / config.updates
+    return dataclasses.replace(
+        config, updates=updates,
+        start_updates=round(config.start_updates * factor),
+        eval_every=max(1, round(config.eval_every * factor)),
+        checkpoint_every=max(1, round(config.checkpoint_every * factor)))
+
+
+def load_recipe(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR,
+                datasets_dir: str | Path = "datasets") -> LoadedRecipe:
+    """Read, validate and resolve a recipe; any problem is one line naming file and field."""
+    path = recipe_path(name_or_path, recipes_dir)
+    recipe = from_mapping(Recipe, read_yaml(path), path)
+    _check_cards(recipe, path)
+    configs = {name: variant_config(recipe, name, path, datasets_dir) for name in recipe.variants}
+    return LoadedRecipe(recipe, path, configs)
+
+
+def _check_cards(recipe: Recipe, path: Path) -> None:
+    from rc_offline.cards import list_cards
+
+    robots, tasks = list_cards("robots"), list_cards("tasks")
+    worlds = [("sources", i, s) for i, s in enumerate(recipe.sources)] + \
+             [("targets", i, t) for i, t in enumerate(recipe.targets)]
+    for field, i, w in worlds:
+        if w.robot not in robots:
+            raise RcOfflineError(f"{path}: field '{field}'[{i}]: unknown robot {w.robot!r} "
+                                 f"({suggest(w.robot, robots)})")
+        if w.task not in tasks:
+            raise RcOfflineError(f"{path}: field '{field}'[{i}]: unknown task {w.task!r} "
+                                 f"({suggest(w.task, tasks)})")
+    from rc_offline.envs.policies import BEHAVIOUR_POLICIES
+
+    for i, s in enumerate(recipe.sources):
+        if s.policy not in BEHAVIOUR_POLICIES:
+            raise RcOfflineError(f"{path}: field 'sources'[{i}]: unknown policy {s.policy!r} "
+                                 f"({suggest(s.policy, list(BEHAVIOUR_POLICIES))})")
+
+
+def _budget_value(recipe: Recipe, value: Any, where: str) -> Any:
+    """``low_r``/``high_r`` name a recipe budget; other values are steps (1k, 1000, 1e3)."""
+    named = dataclasses.asdict(recipe.budgets)
+    if isinstance(value, str) and value in named:
+        return named[value]
+    if isinstance(value, str) and SAFE_NAME.fullmatch(value) and not value[0].isdigit():
+        raise RcOfflineError(f"{where}: unknown budget name {value!r} ({suggest(value, list(named))})")
+    try:
+        return parse_budget(value)
+    except RcOfflineError as err:
+        raise RcOfflineError(f"{where}: {err}") from None
+
+
+def variant_config(recipe: Recipe, name: str, path: Path,
+                   datasets_dir: str | Path = "datasets") -> TransferConfig:
+    """defaults <- recipe (algorithm, sources, first target) <- shared config <- variant."""
+    where = f"{path}: variant {name!r}"
+    overrides = dict(recipe.variants[name] or {})
+    by_name = {s.name: str(s.path(datasets_dir)) for s in recipe.sources}
+    data: dict[str, Any] = {"algorithm": recipe.algorithm, "robot": recipe.targets[0].robot,
+                            "task": recipe.targets[0].task}
+    if by_name:  # else TransferConfig's default, as `rc-offline transfer` would write it
+        data["source"] = list(by_name.values())
+    data.update(recipe.config)
+    data.update(overrides)
+    for key in ("budget", "updates"):
+        if key in data:
+            data[key] = _budget_value(recipe, data[key], f"{where}: field {key!r}")
+    if "source" in overrides:
+        if not isinstance(overrides["source"], list):
+            raise RcOfflineError(f"{where}: field 'source' must be a list of the recipe's "
+                                 f"source names, got {overrides['source']!r}")
+        paths = []
+        for item in overrides["source"]:
+            if item in by_name:
+                paths.append(by_name[item])
+            elif item in by_name.values():
+                paths.append(item)
+            else:
+                raise RcOfflineError(f"{where}: field 'source': {item!r} is not one of the "
+                                     f"recipe's sources ({suggest(str(item), list(by_name))})")
+        data["source"] = paths
+    config = TransferConfig.from_dict(data, where)
+    world = World(config.robot, config.task)
+    if world not in recipe.targets:
+        raise RcOfflineError(f"{where}: target {world} is not one of the recipe's targets "
+                             f"({', '.join(map(str, recipe.targets))}); add it to 'targets'")
+    if config.baseline != "target" and not config.source_online:
+        n = len(config.source)
+        unknown = [p for p in config.source if p not in by_name.values()]
+        if n == 0 or unknown:
+            raise RcOfflineError(f"{where}: source {unknown[0] if unknown else '[]'!r} is not "
+                                 "one of the recipe's datasets; add it to 'sources'")
+        algo = config.algorithm if config.baseline == "none" else "single"
+        if algo == "multi" and n < 2:
+            raise RcOfflineError(f"{where}: algorithm multi (Alg. 3) needs two sources, got {n}")
+        if algo == "cotrain" and n > 2:
+            raise RcOfflineError(f"{where}: algorithm cotrain (Alg. 2) takes one or two "
+                                 f"sources, got {n}")
+        if algo == "single" and n != 1:
+            raise RcOfflineError(f"{where}: algorithm {config.algorithm} takes one source "
+                                 f"world, got {n}; pick one with 'source: [NAME]'")
+    return config

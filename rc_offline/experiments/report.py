@@ -1,0 +1,279 @@
+"""Figures and tables of finished recipe runs, in the paper's style (Figures 8-14).
+
+For every recipe folder ``runs/<recipe>/<variant>/seed<k>/`` this writes
+``<out>/<recipe>.png``: learning curves (x = target environment steps, y = normalised score,
+mean +- std over seeds, one panel per target world) with the paper's legend tags, the expert
+line at 100 and the best-trivial-policy floor at 0; the zero-shot ``source`` baseline, which
+takes no target steps, is a horizontal line at its final score. ``<out>/results.md`` holds one
+table per recipe: final normalised score (mean +- std), success rate, seeds, target steps and
+"gap closed" = (score - source zero-shot) / (100 - source zero-shot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from rc_offline.errors import RcOfflineError
+from rc_offline.experiments.recipes import RECIPES_DIR
+from rc_offline.transfer.rundir import PARTIAL
+
+
+@dataclasses.dataclass
+class RunRecord:
+    """One finished run directory."""
+
+    recipe: str
+    variant: str
+    seed: int
+    path: Path
+    config: dict
+    summary: dict
+    metrics: pd.DataFrame
+
+    @property
+    def world(self) -> str:
+        return self.summary.get("target_world") or f"{self.config['robot']}/{self.config['task']}"
+
+    @property
+    def zero_shot(self) -> bool:
+        """The source baseline: trained on source data only, evaluated zero-shot."""
+        return self.config.get("baseline") == "source" or (
+            len(self.metrics) > 0 and float(self.metrics["target_steps"].max()) == 0)
+
+    def final(self, column: str, summary_key: str) -> float:
+        """The last evaluation's value (metrics.csv), else the summary's."""
+        if column in self.metrics and len(self.metrics):
+            return float(self.metrics[column].iloc[-1])
+        value = self.summary.get(summary_key)
+        return float("nan") if value is None else float(value)
+
+
+def _seed_of(path: Path) -> int:
+    try:
+        return int(path.name.removeprefix("seed"))
+    except ValueError:
+        return -1
+
+
+def _read_run(recipe: str, path: Path) -> RunRecord:
+    summary = json.loads((path / "summary.json").read_text())
+    config = yaml.safe_load((path / "config.yaml").read_text()) if (path / "config.yaml").exists() \
+        else {}
+    metrics_path = path / "metrics.csv"
+    metrics = pd.read_csv(metrics_path) if metrics_path.exists() else pd.DataFrame()
+    seed = int(summary.get("seed", config.get("seed", _seed_of(path))))
+    return RunRecord(recipe, path.parent.name, seed, path, config or {}, summary, metrics)
+
+
+def load_runs(runs_dir: str | Path) -> tuple[dict[str, list[RunRecord]], dict[str, int]]:
+    """Finished runs per recipe, and the number of unfinished (``.partial``) ones per recipe.
+
+    ``runs_dir`` is either the runs root (``runs/<recipe>/<variant>/seed<k>``) or one recipe
+    folder (``runs/<recipe>``)."""
+    root = Path(runs_dir)
+    if not root.is_dir():
+        raise RcOfflineError(f"{root}: no such runs folder")
+    layouts = [(root, "*/*/seed*"), (root.parent, f"{root.name}/*/seed*")]
+    for base, pattern in layouts:
+        dirs = sorted(p for p in base.glob(pattern) if p.is_dir())
+        if any((d / "summary.json").exists() for d in dirs):
+            break
+    else:
+        raise RcOfflineError(f"{root}: no finished runs (runs/<recipe>/<variant>/seed<k>/"
+                             "summary.json); run a recipe first with `rc-offline run`")
+    runs: dict[str, list[RunRecord]] = {}
+    unfinished: dict[str, int] = {}
+    for d in dirs:
+        recipe = d.parent.parent.name
+        if d.name.endswith(PARTIAL) or not (d / "summary.json").exists():
+            unfinished[recipe] = unfinished.get(recipe, 0) + 1
+            continue
+        runs.setdefault(recipe, []).append(_read_run(recipe, d))
+    return runs, unfinished
+
+
+def _recipe_meta(recipe: str, recipes_dir: Path) -> dict:
+    path = Path(recipes_dir) / f"{recipe}.yaml"
+    try:
+        data = yaml.safe_load(path.read_text()) if path.exists() else {}
+    except yaml.YAMLError:
+        data = {}
+    return data if isinstance(data, dict) else {}
+
+
+def variant_order(records: list[RunRecord], declared: list[str] | None = None) -> list[str]:
+    """The recipe's order when known, else algorithm variants first, baselines after."""
+    names = sorted({r.variant for r in records})
+    declared = [v for v in (declared or []) if v in names]
+    rest = [v for v in names if v not in declared]
+    rest.sort(key=lambda v: (not v.endswith("_algo"), v.startswith("source"), v))
+    return declared + rest
+
+
+def _std(values: np.ndarray) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def summarise(records: list[RunRecord], declared: list[str] | None = None) -> pd.DataFrame:
+    """One row per variant: final normalised score, success and gap closed over seeds."""
+    rows = []
+    for variant in variant_order(records, declared):
+        runs = sorted((r for r in records if r.variant == variant), key=lambda r: r.seed)
+        scores = np.array([r.final("eval_score", "final_score") for r in runs])
+        success = np.array([r.final("eval_success", "final_success") for r in runs])
+        steps = np.array([r.final("target_steps", "target_steps_used") for r in runs])
+        rows.append({"variant": variant, "target_world": runs[0].world,
+                     "baseline": runs[0].config.get("baseline", ""),
+                     "zero_shot": all(r.zero_shot for r in runs), "n_seeds": len(runs),
+                     "seeds": [r.seed for r in runs],
+                     "score_mean": float(scores.mean()), "score_std": _std(scores),
+                     "success_mean": float(success.mean()), "success_std": _std(success),
+                     "target_steps": float(steps.mean())})
+    table = pd.DataFrame(rows)
+    table["source_zero_shot"] = [_zero_shot_score(table, w) for w in table["target_world"]]
+    denom = 100.0 - table["source_zero_shot"]
+    gap = (table["score_mean"] - table["source_zero_shot"]) / denom
+    table["gap_closed"] = gap.where(denom.abs() > 1e-9)
+    return table
+
+
+def _zero_shot_score(table: pd.DataFrame, world: str) -> float:
+    """Mean final score of the source zero-shot baseline on ``world`` (``source`` first)."""
+    same = table[(table["target_world"] == world) & table["zero_shot"]]
+    if same.empty:
+        return float("nan")
+    exact = same[same["variant"] == "source"]
+    return float((exact if len(exact) else same).iloc[0]["score_mean"])
+
+
+def curves(records: list[RunRecord]) -> pd.DataFrame:
+    """Mean/std over seeds of the score at each evaluation (rows every seed has)."""
+    frames = [r.metrics[["updates", "target_steps", "eval_score"]].assign(seed=r.seed)
+              for r in records if len(r.metrics)]
+    if not frames:
+        return pd.DataFrame(columns=["updates", "target_steps", "score_mean", "score_std", "n"])
+    df = pd.concat(frames)
+    g = df.groupby("updates")
+    out = pd.DataFrame({"target_steps": g["target_steps"].mean(),
+                        "score_mean": g["eval_score"].mean(),
+                        "score_std": g["eval_score"].std(ddof=1).fillna(0.0),
+                        "n": g["seed"].nunique()})
+    return out[out["n"] == len(frames)].reset_index()
+
+
+def plot_recipe(recipe: str, records: list[RunRecord], out_png: Path, title: str = "",
+                declared: list[str] | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = variant_order(records, declared)
+    worlds = list(dict.fromkeys(r.world for v in order for r in records if r.variant == v))
+    fig, axes = plt.subplots(1, len(worlds), figsize=(6.0 * len(worlds), 4.2), squeeze=False,
+                             constrained_layout=True)
+    colours = {v: f"C{i % 10}" for i, v in enumerate(order)}
+    for ax, world in zip(axes[0], worlds, strict=True):
+        for variant in order:
+            runs = [r for r in records if r.variant == variant and r.world == world]
+            if not runs:
+                continue
+            n = len(runs)
+            if all(r.zero_shot for r in runs):  # no target steps: a horizontal line
+                finals = np.array([r.final("eval_score", "final_score") for r in runs])
+                mean, std = float(finals.mean()), _std(finals)
+                ax.axhline(mean, color=colours[variant], ls="--", lw=1.4,
+                           label=f"{variant} (zero-shot, n={n})")
+                if std > 0:
+                    ax.axhspan(mean - std, mean + std, color=colours[variant], alpha=0.12)
+                continue
+            c = curves(runs)
+            ax.plot(c["target_steps"], c["score_mean"], color=colours[variant], lw=1.6,
+                    marker="o", ms=2.5, label=f"{variant} (n={n})")
+            ax.fill_between(c["target_steps"], c["score_mean"] - c["score_std"],
+                            c["score_mean"] + c["score_std"], color=colours[variant], alpha=0.18,
+                            lw=0)
+        ax.axhline(100, color="k", ls=":", lw=1.0, label="expert (100)")
+        ax.axhline(0, color="grey", ls=":", lw=1.0, label="best trivial policy (0)")
+        ax.set_xlabel("target environment steps")
+        ax.set_ylabel("normalised score")
+        ax.set_title(f"target {world}", fontsize=10)
+        ax.grid(alpha=0.25)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{recipe}: {title}" if title else recipe, fontsize=11)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+    return out_png
+
+
+def _fmt(value: float, digits: int = 1) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """The table as GitHub Markdown (no tabulate dependency)."""
+    shown = pd.DataFrame({
+        "variant": table["variant"],
+        "target world": table["target_world"],
+        "normalised score": [f"{_fmt(m)} ± {_fmt(s)}" for m, s in
+                             zip(table["score_mean"], table["score_std"], strict=True)],
+        "success rate": [f"{_fmt(m, 2)} ± {_fmt(s, 2)}" for m, s in
+                         zip(table["success_mean"], table["success_std"], strict=True)],
+        "seeds": table["n_seeds"].astype(str),
+        "target steps": [_fmt(v, 0) for v in table["target_steps"]],
+        "gap closed": [_fmt(v, 2) for v in table["gap_closed"]],
+    })
+    head = "| " + " | ".join(shown.columns) + " |"
+    rule = "|" + "|".join("---" if i < 2 else "---:" for i in range(len(shown.columns))) + "|"
+    body = ["| " + " | ".join(map(str, row)) + " |" for row in shown.itertuples(index=False)]
+    return "\n".join([head, rule, *body])
+
+
+def write_report(runs_dir: str | Path, out_dir: str | Path, recipes: list[str] | None = None,
+                 recipes_dir: Path = RECIPES_DIR) -> tuple[list[Path], dict[str, pd.DataFrame]]:
+    """Write ``<out>/<recipe>.png`` per recipe and ``<out>/results.md``; returns the paths and
+    the per-recipe tables."""
+    runs, unfinished = load_runs(runs_dir)
+    if recipes:
+        missing = [r for r in recipes if r not in runs]
+        if missing:
+            from rc_offline.errors import suggest
+
+            raise RcOfflineError(f"no finished runs of recipe {missing[0]!r} in {runs_dir} "
+                                 f"({suggest(missing[0], list(runs))})")
+        runs = {k: v for k, v in runs.items() if k in recipes}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written, tables = [], {}
+    md = ["# Results", "",
+          f"Generated by `rc-offline report {runs_dir} --out {out_dir}`. Scores are normalised "
+          "(100 = the target world's model-based expert, 0 = its best trivial policy) at the "
+          "final evaluation, mean ± std over seeds; success = final fingertip-goal distance "
+          "≤ 0.02. Gap closed = (score − source zero-shot) / (100 − source zero-shot).", ""]
+    for recipe in sorted(runs):
+        meta = _recipe_meta(recipe, recipes_dir)
+        declared = list((meta.get("variants") or {}).keys())
+        title = str(meta.get("title", ""))
+        table = summarise(runs[recipe], declared)
+        tables[recipe] = table
+        png = plot_recipe(recipe, runs[recipe], out / f"{recipe}.png", title, declared)
+        written.append(png)
+        md += [f"## {recipe}" + (f": {title}" if title else ""), ""]
+        if meta.get("description"):
+            md += [" ".join(str(meta["description"]).split()), ""]
+        md += [f"![{recipe}]({png.name})", "", markdown_table(table), ""]
+        if unfinished.get(recipe):
+            md += [f"{unfinished[recipe]} unfinished run(s) left out; `rc-offline run "
+                   f"{recipe}` resumes them.", ""]
+    results = out / "results.md"
+    results.write_text("\n".join(md))
+    written.append(results)
+    return written, tables

@@ -1,0 +1,156 @@
+"""Recipes: every shipped recipe validates; bad recipes fail with one line; expansion."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rc_offline.errors import RcOfflineError
+from rc_offline.experiments.recipes import (
+    RECIPES_DIR,
+    list_recipes,
+    load_recipe,
+    shortened,
+)
+
+SPEC_IDS = ["h1", "h2", "v1", "v10", "v2", "v3", "v4", "v5a", "v5b", "v6", "v7", "v8", "v9"]
+
+GOOD = {
+    "id": "tiny",
+    "title": "tiny",
+    "description": "a small recipe",
+    "algorithm": "single",
+    "sources": [{"robot": "arm1", "task": "euclid", "policy": "mixed", "episodes": 4}],
+    "targets": [{"robot": "arm2", "task": "manhattan"}],
+    "budgets": {"low_r": 100, "high_r": 400},
+    "config": {"updates": 400, "eval_episodes": 2},
+    "seeds": 2,
+    "variants": {
+        "tiny_low_r_algo": {"budget": "low_r"},
+        "tiny_high_r_algo": {"budget": "high_r", "updates": "high_r"},
+        "target": {"baseline": "target", "budget": "low_r"},
+        "source": {"baseline": "source"},
+    },
+}
+
+
+def write(tmp_path: Path, data: dict, name: str = "tiny") -> Path:
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_shipped_recipes_cover_spec_and_validate():
+    assert list_recipes() == SPEC_IDS
+    for name in SPEC_IDS:
+        loaded = load_recipe(name)
+        r = loaded.recipe
+        assert r.id == name and r.seeds == 5
+        assert r.budgets.low_r == 1000
+        # legend tags of the paper, plus both baselines
+        assert {f"{name}_low_r_algo", f"{name}_high_r_algo", "target", "source"} <= set(r.variants)
+        high = loaded.configs[f"{name}_high_r_algo"]
+        assert high.budget == high.updates == r.budgets.high_r  # one-to-one
+        assert loaded.configs["target"].baseline == "target"
+        assert loaded.configs["source"].baseline == "source"
+        assert loaded.configs[f"{name}_low_r_algo"].budget == 1000
+        for variant, config in loaded.configs.items():
+            if config.baseline != "none":
+                assert config.algorithm == "single", (name, variant)
+            else:
+                assert config.algorithm == r.algorithm
+
+
+def test_recipe_specifics():
+    def cfg(name, variant):
+        return load_recipe(name).configs[variant]
+
+    v5a = cfg("v5a", "v5a_low_r_algo")
+    assert (v5a.robot, v5a.task, v5a.source) == ("arm2", "manhattan", ["datasets/arm1-euclid-mixed"])
+    v5b = cfg("v5b", "v5b_low_r_algo")
+    assert (v5b.robot, v5b.task, v5b.source) == ("arm1", "euclid", ["datasets/arm2-manhattan-mixed"])
+    assert cfg("v2", "v2_low_r_algo").robot == "arm1" and cfg("v2", "v2_low_r_algo").task == "manhattan"
+    for name in ("v6", "v9", "v10"):
+        assert cfg(name, f"{name}_low_r_algo").explore_theta > 0
+    for name in ("v1", "v5a", "v7", "v8"):
+        assert cfg(name, f"{name}_low_r_algo").explore_theta == 0
+    assert cfg("v7", "v7_low_r_algo").algorithm == "cotrain"
+    assert cfg("v8", "v8_low_r_algo").algorithm == "multi"
+    assert len(cfg("v8", "v8_low_r_algo").source) == 2
+    vica = cfg("v6", "v6_vica_low_r_algo")
+    assert (vica.robot, vica.task, vica.source) == ("arm1", "euclid", ["datasets/arm2-manhattan-mixed"])
+    h1, h2 = load_recipe("h1"), load_recipe("h2")
+    assert h1.recipe.sources[0].policy == "human-like" and h1.recipe.sources[0].robot == "human"
+    assert (h1.configs["target"].robot, h1.configs["target"].task) == ("arm1", "euclid")
+    assert (h2.configs["target"].robot, h2.configs["target"].task) == ("arm2", "manhattan")
+    assert h1.configs["h1_reward_free_low_r_algo"].target_reward_model is True
+    assert [str(p) for _, p in h1.datasets()] == ["datasets/human-euclid-human-like"]
+
+
+def test_expand_runspecs(tmp_path):
+    loaded = load_recipe(write(tmp_path, GOOD), datasets_dir=tmp_path / "ds")
+    specs = loaded.expand(tmp_path / "runs")
+    assert len(specs) == 4 * 2
+    assert [s.seed for s in specs] == [0] * 4 + [1] * 4  # seed-major
+    first = specs[0]
+    assert first.recipe_id == "tiny" and first.variant == "tiny_low_r_algo"
+    assert first.out_dir == tmp_path / "runs" / "tiny" / "tiny_low_r_algo" / "seed0"
+    assert first.config.source == [str(tmp_path / "ds" / "arm1-euclid-mixed-4")]
+    assert first.config.budget == 100 and first.config.updates == 400
+    assert first.config.eval_episodes == 2
+    by = {(s.variant, s.seed): s.config for s in specs}
+    assert by[("tiny_high_r_algo", 1)].budget == 400
+    assert by[("target", 0)].baseline == "target"
+    # overrides for quick runs
+    quick = loaded.expand(tmp_path / "runs", seeds=1, updates=40)
+    assert len(quick) == 4 and all(s.config.updates == 40 for s in quick)
+    s = shortened(loaded.configs["tiny_low_r_algo"], 40)
+    assert (s.start_updates, s.eval_every, s.checkpoint_every) == (100, 100, 200)  # x 0.1
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.pop("targets"), "missing field 'targets'"),
+    (lambda d: d.update(colour="red"), "unknown field 'colour'"),
+    (lambda d: d["variants"]["target"].update(budgte=5), "variant 'target': unknown field 'budgte' (did you mean 'budget'"),
+    (lambda d: d["variants"]["target"].update(budget="mid_r"), "unknown budget name 'mid_r'"),
+    (lambda d: d["config"].update(update=5), "unknown TransferConfig field 'update'"),
+    (lambda d: d["config"].update(robot="arm1"), "'robot' is set by the recipe"),
+    (lambda d: d.update(algorithm="quad"), "field 'algorithm' must be one of"),
+    (lambda d: d["sources"][0].update(episodes=0), "field 'sources'[0]: field 'episodes' must be >= 1"),
+    (lambda d: d["sources"][0].update(policy="expret"), "unknown policy 'expret'"),
+    (lambda d: d["targets"][0].update(robot="arm3"), "unknown robot 'arm3'"),
+    (lambda d: d["variants"]["source"].update(robot="arm1"), "target arm1/manhattan is not one of the recipe's targets"),
+    (lambda d: d["variants"]["source"].update(source=["nope"]), "'nope' is not one of the recipe's sources"),
+    (lambda d: d["variants"].update({"Bad Name": {}}), "names are lower-case"),
+    (lambda d: d.update(seeds=0), "field 'seeds' must be >= 1"),
+])
+def test_bad_recipe_one_line_error(tmp_path, change, message):
+    import copy
+
+    data = copy.deepcopy(GOOD)
+    change(data)
+    path = write(tmp_path, data)
+    with pytest.raises(RcOfflineError) as err:
+        load_recipe(path)
+    text = str(err.value)
+    assert "\n" not in text
+    assert text.startswith(str(path)), text
+    assert message in text, text
+
+
+def test_unknown_recipe_name_suggests():
+    with pytest.raises(RcOfflineError, match=r"unknown recipe 'v5': did you mean .*'v5a'"):
+        load_recipe("v5")
+    assert (RECIPES_DIR / "v5a.yaml").exists()
+
+
+def test_cli_dry_run(capsys):
+    from rc_offline.cli import main
+
+    assert main(["run", "v5a", "--dry-run", "--seeds", "2", "--updates", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "runs/v5a/v5a_low_r_algo/seed1" in out and "v5a: 10 runs" in out
+    assert main(["run", "v55"]) == 2
+    assert "did you mean" in capsys.readouterr().err
