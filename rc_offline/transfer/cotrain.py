@@ -1,0 +1,323 @@
+"""Algorithm 2, co-training (Transfer_1): a source learner and a target learner teach each other.
+
+Robot R1 knows task T1 (the source dataset ``config.source[0]``); robot R2 knows task T2 (its
+own data: the budgeted target steps, plus ``config.source[1]`` when given, a dataset of the
+target world). Two learners:
+
+- pi_target learns the target world (``config.robot`` / ``config.task``) exactly as in
+  Algorithm 1 (:class:`~rc_offline.transfer.single.TransferRun`, whose loop, budget,
+  checkpoints and metrics this class reuses): source transitions with the compensated reward,
+  target transitions with their true reward, every target step through ``TargetWorld``.
+- pi_source keeps learning its own world from D_source (true reward) and, once there are
+  target transitions, from those transitions compensated *towards the source* world
+  (r~ = r_tgt + Δr_task(T2->T1) + Δr_dyn(R2->R1)): "training is conducted based on the reward
+  compensation learned from the target to update the source policy" (paper §3.4).
+
+pi_target starts as an exact copy of pi_source. Each direction has its own compensation
+parameters: theta_st (classifiers source-vs-target) and theta_ts (classifiers target-vs-source).
+Every ``r_co`` updates the dynamics compensation of each direction is mixed with the other
+direction's estimate on the same transition, sign flipped:
+
+    r~ = r + beta * Δr + (1 - beta) * Δr~,   Δr~ = -Δr_reverse(s, a, s')
+
+and otherwise r~ = r + Δr. Task compensation from the task cards is exact and antisymmetric
+(Δr_task(T2->T1) = -Δr_task(T1->T2)), so mixing it would change nothing; the mixing is applied
+to the learned (dynamics) term, as in the paper's formula.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+
+from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+from rc_offline.envs.tasks import ACTION_DIM, OBS_DIM, relabel_goal, sample_goals_torch, task_reward
+from rc_offline.errors import RcOfflineError
+from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
+from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.single import (
+    METRIC_COLUMNS,
+    TargetBuffer,
+    TransferRun,
+    _csv_value,
+)
+from rc_offline.transfer.sources import SourceData, load_sources
+
+DEFAULT_BETA = 0.5  # weight of a direction's own Δr when mixing (config.beta when it exists)
+DEFAULT_R_CO = 2  # updates between mixed-compensation updates (config.r_co when it exists)
+
+
+def mix_compensation(delta: torch.Tensor, delta_reverse: torch.Tensor,
+                     weight: float) -> torch.Tensor:
+    """weight * Δr + (1 - weight) * Δr~ with Δr~ = -Δr_reverse (same transitions)."""
+    return weight * delta + (1.0 - weight) * (-delta_reverse)
+
+
+def setting(config: TransferConfig, name: str, default):
+    """A co-training setting from the config when the field exists, else its default."""
+    return getattr(config, name, default)
+
+
+def load_one_source(config: TransferConfig, path: str, device: torch.device) -> SourceData:
+    """One dataset as SourceData (``load_sources`` takes all of ``config.source`` at once)."""
+    return load_sources(dataclasses.replace(config, source=[path]), device)
+
+
+def refuse_unsupported(config: TransferConfig, algorithm: str) -> None:
+    if config.baseline != "none":
+        raise RcOfflineError(f"--algorithm {algorithm} --baseline {config.baseline}: baselines "
+                             "are Algorithm-1 runs; use --algorithm single for them")
+    if config.source_online:
+        raise RcOfflineError(f"--algorithm {algorithm}: --source-online is not supported yet "
+                             "(sources are fixed datasets)")
+
+
+class CoTrainedDynamics:
+    """theta_st and theta_ts dynamics classifiers behind the DomainClassifiers interface that
+    Algorithm 1's batch code calls (``delta_r_dynamics`` is the source->target direction).
+
+    ``forward`` tells source (label 0) from target (label 1); ``reverse`` is trained on the same
+    batches with the domains swapped, so it estimates the target->source compensation. While
+    ``mixing`` is on, each direction's Δr is mixed with the other's, sign flipped.
+    """
+
+    def __init__(self, forward, reverse, beta: float):
+        self.forward, self.reverse, self.beta = forward, reverse, float(beta)
+        self.mixing = False
+        self.last_reverse: dict[str, torch.Tensor] = {}
+
+    @property
+    def config(self):
+        return self.forward.config
+
+    @property
+    def warmed_up(self) -> bool:
+        return self.forward.warmed_up and self.reverse.warmed_up
+
+    def observe_target(self, n: int) -> None:
+        self.forward.observe_target(n)
+        self.reverse.observe_target(n)
+
+    def update(self, src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next):
+        out = self.forward.update(src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next)
+        self.last_reverse = self.reverse.update(tgt_obs, tgt_act, tgt_next,
+                                                src_obs, src_act, src_next)
+        return out
+
+    def delta_r_dynamics(self, obs, act, next_obs, *, with_metrics: bool = False):
+        """Compensation of source transitions for the target learner (theta_st, mixed)."""
+        return self._delta(self.forward, self.reverse, obs, act, next_obs, with_metrics)
+
+    def delta_r_reverse(self, obs, act, next_obs, *, with_metrics: bool = False):
+        """Compensation of target transitions for the source learner (theta_ts, mixed)."""
+        return self._delta(self.reverse, self.forward, obs, act, next_obs, with_metrics)
+
+    def _delta(self, own, other, obs, act, next_obs, with_metrics: bool):
+        delta, stats = own.delta_r_dynamics(obs, act, next_obs, with_metrics=True)
+        if self.mixing:
+            delta = mix_compensation(delta, other.delta_r_dynamics(obs, act, next_obs),
+                                     self.beta)
+            stats = {**stats, "delta_r_dyn_mean": delta.mean()}
+        return (delta, stats) if with_metrics else delta
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        return {**{f"forward.{k}": v for k, v in self.forward.state_dict().items()},
+                **{f"reverse.{k}": v for k, v in self.reverse.state_dict().items()}}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name in ("forward", "reverse"):
+            n = len(name) + 1
+            getattr(self, name).load_state_dict(
+                {k[n:]: v for k, v in state.items() if k.startswith(name + ".")})
+
+
+class ExtraColumnsLog:
+    """Mixin: the metrics CSV with ``METRIC_COLUMNS`` first, then ``extra_columns``."""
+
+    extra_columns: tuple[str, ...] = ()
+
+    def _log(self, row: dict, since: float, since_updates: int) -> dict:
+        # same row as TransferRun._log, plus the extra columns (see the report's hook diff)
+        elapsed = time.perf_counter() - since
+        self.wall_s += elapsed
+        ordered = {"updates": row.pop("updates"), "target_steps": self.target.used, **row,
+                   "updates_per_s": (self.updates - since_updates) / max(elapsed, 1e-9),
+                   "wall_s": self.wall_s}
+        ordered = {k: _csv_value(ordered.get(k)) for k in (*METRIC_COLUMNS, *self.extra_columns)}
+        self.rundir.append_metrics(ordered)
+        return ordered
+
+
+class CoTrainRun(ExtraColumnsLog, TransferRun):
+    """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
+
+    extra_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
+                     "theta", "source_theta", "mixed", "delta_r_dynamics_reverse",
+                     "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",
+                     "source_actor_loss", "source_alpha", "source_q_mean")
+
+    def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
+                 progress: bool = True):
+        refuse_unsupported(config, "cotrain")
+        if not config.source:
+            raise RcOfflineError("--algorithm cotrain needs a source dataset (--source)")
+        if len(config.source) > 2:
+            raise RcOfflineError("--algorithm cotrain takes at most two datasets: R1's source "
+                                 "world and R2's own (target-world) data")
+        self.beta = float(setting(config, "beta", DEFAULT_BETA))
+        self.r_co = int(setting(config, "r_co", DEFAULT_R_CO))
+        if not 0.0 <= self.beta <= 1.0 or self.r_co < 1:
+            raise RcOfflineError(f"cotrain: need 0 <= beta <= 1 and r_co >= 1, got beta "
+                                 f"{self.beta}, r_co {self.r_co}")
+        # Algorithm 1's set-up with R1's dataset as the source: target world, budget, buffer,
+        # pi_target, theta_st classifiers, reward model, schedule, references
+        super().__init__(dataclasses.replace(config, source=config.source[:1]), seed, rundir,
+                         progress)
+        self.config = config
+        self.prior = self._load_prior()
+        n_prior = 0 if self.prior is None else len(self.prior)
+        if n_prior:  # R2's own data joins its budgeted transitions (it is not budgeted)
+            self.target_buffer = TargetBuffer(n_prior + self.target.target_budget, self.device)
+            p = self.prior
+            self.target_buffer.load({f"target_buffer.{k}": getattr(p, k)[:n_prior] for k in
+                                     ("obs", "action", "reward", "next_obs", "done")})
+        self.n_prior = n_prior
+        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight)
+        self.source_agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+        self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
+        if self.classifiers is not None:
+            self.classifiers = CoTrainedDynamics(self.classifiers, self._make_classifiers(),
+                                                 self.beta)
+            self.classifiers.observe_target(n_prior)
+        self.explorer = ThetaController(config.explore_theta)
+        self.source_explorer = ThetaController(config.explore_theta)
+        self.source_refs = references(self.source.robot, self.source.task,
+                                      config.eval_episodes)
+        self.mixing = False
+
+    def _load_prior(self) -> SourceData | None:
+        if len(self.config.source) < 2:
+            return None
+        prior = load_one_source(self.config, self.config.source[1], self.device)
+        if prior.robot != self.robot or prior.task != self.task:
+            raise RcOfflineError(
+                f"--algorithm cotrain: the second dataset is R2's own data and must come from "
+                f"the target world {self.robot.name}/{self.task.name}, not {prior.name}; for "
+                "two source worlds use --algorithm multi")
+        return prior
+
+    # -- pi_source's batch: own data + target transitions compensated towards the source ---
+    def _reverse_batch(self, n: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        tb, src = self.target_buffer, self.source
+        idx = tb.indices(n, self.generator)
+        obs, action, next_obs = tb.obs[idx], tb.action[idx], tb.next_obs[idx]
+        reward, done = tb.reward[idx], tb.done[idx]
+        stats: dict[str, torch.Tensor] = {}
+        if self.comp.task:
+            if self.config.goal_relabel:
+                goals = sample_goals_torch(src.task, n, self.generator, self.device)
+                obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+            delta_task = task_reward(src.task, obs, action, next_obs) - reward
+            reward = reward + self.config.w_task * delta_task
+            stats["delta_r_task_reverse"] = delta_task.mean()
+        part = {"obs": obs, "action": action, "next_obs": next_obs, "done": done,
+                "bc_mask": torch.zeros(n, device=self.device)}
+        if self.classifiers is not None and self.classifiers.warmed_up:
+            delta_dyn = self.classifiers.delta_r_reverse(obs, action, next_obs)
+            reward = reward + self.config.w_dynamics * delta_dyn
+            stats["delta_r_dynamics_reverse"] = delta_dyn.mean()
+            part["delta"] = delta_dyn
+        part["reward"] = reward
+        return part, stats
+
+    def _source_learner_batch(self) -> tuple[Batch, dict[str, torch.Tensor]]:
+        size, src = self.config.batch_size, self.source
+        n_rev = round(size * self.config.target_fraction) if self.target_buffer.size else 0
+        parts, stats = [], {}
+        if n_rev:
+            part, stats = self._reverse_batch(n_rev)
+            parts.append(part)
+        idx = src.indices(size - n_rev, self.generator)
+        parts.append({"obs": src.obs[idx], "action": src.action[idx], "reward": src.reward[idx],
+                      "next_obs": src.next_obs[idx], "done": src.done[idx],
+                      "bc_mask": torch.ones(size - n_rev, device=self.device)})
+        keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask")
+        cat = {k: torch.cat([p[k] for p in parts]) for k in keys}
+        scale = None
+        if "delta" in parts[0]:
+            scale = pad_alpha_scale(self.source_explorer.alpha_scale(parts[0]["delta"]), size)
+        return Batch(alpha_scale=scale, **cat), stats
+
+    def _alpha_scale(self, parts: list[dict], size: int) -> torch.Tensor | None:
+        """pi_target's per-sample temperature from the adaptive theta (exploration.py)."""
+        if "delta" not in parts[0]:
+            return None
+        return pad_alpha_scale(self.explorer.alpha_scale(parts[0]["delta"]), size)
+
+    # -- one iteration of Algorithm 2 -------------------------------------------------------
+    def step(self) -> dict[str, torch.Tensor]:
+        self.mixing = self.updates % self.r_co == 0
+        if self.classifiers is not None:
+            self.classifiers.mixing = self.mixing
+            self.classifiers.last_reverse = {}
+        metrics = super().step()  # target step, theta_st + theta_ts, pi_target update
+        if self.classifiers is not None and self.classifiers.last_reverse:
+            metrics["classifier_loss_reverse"] = self.classifiers.last_reverse["loss"]
+        batch, stats = self._source_learner_batch()
+        learned = self.source_agent.update(batch)
+        metrics.update({f"source_{k}": learned[k] for k in
+                        ("critic_loss", "actor_loss", "alpha", "q_mean")})
+        metrics.update(stats)
+        metrics["mixed"] = torch.tensor(float(self.mixing))
+        return metrics
+
+    # -- evaluation, checkpoints, summary ---------------------------------------------------
+    def evaluate(self) -> dict[str, float]:
+        out = super().evaluate()
+        res = evaluate(ActorPolicy(self.source_agent.act), self.source.robot, self.source.task,
+                       self.config.eval_episodes)
+        out.update({"source_eval_return": res.mean_return,
+                    "source_eval_score": self.source_refs.score(res.mean_return),
+                    "source_eval_success": res.success_rate})
+        out["theta"] = self.explorer.observe(out["eval_return"])
+        out["source_theta"] = self.source_explorer.observe(res.mean_return)
+        return out
+
+    def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
+        out = super().checkpoint_tensors()
+        out.update({f"source_agent.{k}": v for k, v in self.source_agent.state_dict().items()})
+        out["explore.target"] = self.explorer.state_tensor()
+        out["explore.source"] = self.source_explorer.state_tensor()
+        return out
+
+    def restore(self) -> None:
+        super().restore()
+        tensors, _ = self.rundir.load_checkpoint()
+        n = len("source_agent.")
+        self.source_agent.load_state_dict(
+            {k[n:]: v for k, v in tensors.items() if k.startswith("source_agent.")})
+        self.explorer.load_state_tensor(tensors["explore.target"])
+        self.source_explorer.load_state_tensor(tensors["explore.source"])
+
+    def summary(self, latest: dict) -> dict:
+        out = super().summary(latest)
+        out.update({
+            "target_prior_transitions": self.n_prior,
+            "source_learner": {"world": self.source.name,
+                               "final_return": latest.get("source_eval_return"),
+                               "final_score": latest.get("source_eval_score"),
+                               "final_success": latest.get("source_eval_success"),
+                               "expert_return": self.source_refs.expert,
+                               "floor_return": self.source_refs.floor},
+            "cotrain": {"beta": self.beta, "r_co": self.r_co},
+            "exploration": {"target": self.explorer.state_dict(),
+                            "source": self.source_explorer.state_dict()},
+        })
+        return out
+
+
+__all__ = ["CoTrainRun", "CoTrainedDynamics", "mix_compensation"]
