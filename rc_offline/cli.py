@@ -32,7 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as err:
-            if err.name != name:  # a real missing dependency, not a module still to be written
+            # a module (or its package) not written yet is skipped; a missing dependency is not
+            parts = name.split(".")
+            if err.name not in {".".join(parts[:i]) for i in range(2, len(parts) + 1)}:
                 raise
             continue
         module.add_commands(sub)

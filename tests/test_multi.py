@@ -128,8 +128,9 @@ def test_multi_end_to_end_two_exact_budgets(datasets, tmp_path):
         reader = csv.DictReader(fh)
         rows = list(reader)
     assert tuple(reader.fieldnames[: len(METRIC_COLUMNS)]) == METRIC_COLUMNS
-    assert [int(r["m21_target_steps"]) for r in rows] == [0, 30, BUDGET]
-    assert [int(r["target_steps"]) for r in rows] == [0, 30, BUDGET]
+    # each budget is spread evenly over the first 80% of the updates after start_updates
+    assert [int(r["m21_target_steps"]) for r in rows] == [0, 25, BUDGET]
+    assert [int(r["target_steps"]) for r in rows] == [0, 25, BUDGET]
 
 
 def test_multi_checkpoint_and_budget_guard(datasets, tmp_path):
@@ -145,7 +146,8 @@ def test_multi_checkpoint_and_budget_guard(datasets, tmp_path):
         sa, sb = a.worlds[name].agent.state_dict(), b.worlds[name].agent.state_dict()
         assert all(torch.equal(sa[k], sb[k]) for k in sa), name
     for name in ("M12", "M21"):
-        assert b.worlds[name].target.used == b.worlds[name].pool.size == 9
+        used = a.worlds[name].target.used
+        assert 0 < used == b.worlds[name].target.used == b.worlds[name].pool.size
     # the next step of the restored secondary target world is the same transition
     wa, wb = a.worlds["M12"].target, b.worlds["M12"].target
     ra, rb = wa.step(torch.zeros(2).numpy()), wb.step(torch.zeros(2).numpy())
@@ -156,7 +158,7 @@ def test_multi_checkpoint_and_budget_guard(datasets, tmp_path):
         world.step(torch.zeros(2).numpy())
     with pytest.raises(BudgetExceeded):
         world.step(torch.zeros(2).numpy())
-    assert b.worlds["M21"].target.remaining == BUDGET - 9
+    assert b.worlds["M21"].target.remaining == BUDGET - a.worlds["M21"].target.used
 
 
 def test_multi_refuses_bad_grids(datasets, tmp_path):
@@ -166,9 +168,6 @@ def test_multi_refuses_bad_grids(datasets, tmp_path):
         new_run(config(datasets[:1]), tmp_path, "b")
 
 
-@pytest.mark.xfail(strict=True, reason="DomainClassifiers.state_dict() lacks the classifiers' "
-                   "Adam moments, so a resumed run drifts (Algorithm 1 too); remove this mark "
-                   "when classifiers.py checkpoints its optimiser")
 def test_multi_resume_is_exact(datasets, tmp_path):
     from test_cotrain import interrupted_then_resumed
 

@@ -73,6 +73,22 @@ class DomainClassifiers:
         self.optim = torch.optim.Adam(params, lr=cfg.lr)
         self.num_target_transitions = 0  # how many distinct target transitions exist (callers)
         self.num_updates = 0
+        # input standardisation (set_input_stats): noise_std is then in units of each
+        # feature's spread, which is what makes DARC's noise level comparable across robots
+        self.mean_sa = torch.zeros(n + act_dim, device=self.device)
+        self.std_sa = torch.ones(n + act_dim, device=self.device)
+        self.mean_sas = torch.zeros(2 * n + act_dim, device=self.device)
+        self.std_sas = torch.ones(2 * n + act_dim, device=self.device)
+
+    def set_input_stats(self, obs: Any, act: Any, next_obs: Any) -> None:
+        """Standardise classifier inputs with the mean and std of these transitions."""
+        for name in ("mean_sa", "mean_sas"):
+            getattr(self, name).zero_()
+        for name in ("std_sa", "std_sas"):
+            getattr(self, name).fill_(1.0)
+        x_sa, x_sas = self.inputs(obs, act, next_obs)
+        self.mean_sa, self.std_sa = x_sa.mean(0), x_sa.std(0).nan_to_num(1.0).clamp_min(1e-3)
+        self.mean_sas, self.std_sas = x_sas.mean(0), x_sas.std(0).nan_to_num(1.0).clamp_min(1e-3)
 
     # ------------------------------------------------------------------ warm-up
     def observe_target(self, n: int) -> None:
@@ -94,7 +110,8 @@ class DomainClassifiers:
         s = self._tensor(obs).index_select(-1, self.features)
         s2 = self._tensor(next_obs).index_select(-1, self.features)
         a = self._tensor(act)
-        return torch.cat([s, a], -1), torch.cat([s, a, s2], -1)
+        x_sa, x_sas = torch.cat([s, a], -1), torch.cat([s, a, s2], -1)
+        return (x_sa - self.mean_sa) / self.std_sa, (x_sas - self.mean_sas) / self.std_sas
 
     def logits(self, obs: Any, act: Any, next_obs: Any) -> tuple[Tensor, Tensor]:
         """Noise-free logits (B, 2) of q_sa and q_sas."""
@@ -164,6 +181,12 @@ class DomainClassifiers:
         out = {f"q_sa.{k}": v for k, v in self.q_sa.state_dict().items()}
         out |= {f"q_sas.{k}": v for k, v in self.q_sas.state_dict().items()}
         out["num_target_transitions"] = torch.tensor(self.num_target_transitions)
+        out["num_updates"] = torch.tensor(self.num_updates)
+        for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
+            out[f"input.{name}"] = getattr(self, name)
+        for idx, state in self.optim.state_dict()["state"].items():
+            for k, v in state.items():
+                out[f"optim.{idx}.{k}"] = torch.as_tensor(v)
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
@@ -171,3 +194,15 @@ class DomainClassifiers:
         self.q_sas.load_state_dict({k[6:]: v for k, v in state.items()
                                     if k.startswith("q_sas.")})
         self.num_target_transitions = int(state["num_target_transitions"])
+        self.num_updates = int(state.get("num_updates", torch.tensor(0)))
+        for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
+            if f"input.{name}" in state:
+                setattr(self, name, state[f"input.{name}"].to(self.device))
+        restored: dict[int, dict[str, Tensor]] = {}
+        for k, v in state.items():
+            if k.startswith("optim."):
+                idx, key = k[len("optim."):].split(".", 1)
+                restored.setdefault(int(idx), {})[key] = v.to(self.device)
+        if restored:
+            groups = self.optim.state_dict()["param_groups"]
+            self.optim.load_state_dict({"state": restored, "param_groups": groups})

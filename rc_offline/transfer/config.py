@@ -67,6 +67,9 @@ class TransferConfig:
     w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
     goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
                               True)
+    source_rewards: bool = spec("the source data's rewards are used; false = reward-free "
+                                "demonstrations: every source reward comes from the reward "
+                                "model fitted on the target budget", True)
     target_reward_model: bool = spec("learn r_tgt from budgeted target transitions instead of "
                                      "the target card's formula", False)
     classifier_features: str = spec("classifier inputs: robot (joint state, no goal) or all",
@@ -82,6 +85,12 @@ class TransferConfig:
                             "(TD3+BC-style; 0 = off)", 0.0, min=0.0)
     explore_theta: float = spec("compensation-driven exploration theta (0 = plain SAC)", 0.0,
                                 min=0.0)
+    beta: float = spec("Alg. 2: weight of a direction's own delta_r_dynamics when mixed with "
+                       "the reverse direction's sign-flipped estimate every r_co updates: "
+                       "r~ = r + beta dr + (1 - beta) dr~", 0.5, min=0.0, max=1.0)
+    r_co: int = spec("Alg. 2: updates between mixed-compensation updates", 2, min=1)
+    mix_alpha: float = spec("Alg. 3: share of task-compensated (vs dynamics-compensated) "
+                            "neighbour samples in each batch", 0.5, min=0.0, max=1.0)
     eval_every: int = spec("updates between evaluations on the target world", 1000, min=1)
     eval_episodes: int = spec("episodes per evaluation (fixed goals and initial states)", 50,
                               min=1)

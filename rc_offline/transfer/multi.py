@@ -212,11 +212,6 @@ class MultiTransferRun(ExtraColumnsLog, TransferRun):
         self.world_metrics: dict[str, dict[str, torch.Tensor]] = {}
 
     # -- target steps and the shared classifiers --------------------------------------------
-    def _due(self, world: GridWorld) -> bool:
-        return (self.target_every > 0 and world.target.remaining > 0
-                and self.updates >= self.start_updates
-                and (self.updates - self.start_updates) % self.target_every == 0)
-
     def _take_world_step(self, world: GridWorld) -> None:
         if world.target.obs is None:
             world.target._reset()
@@ -293,7 +288,7 @@ class MultiTransferRun(ExtraColumnsLog, TransferRun):
     # -- one iteration of Algorithm 3 ---------------------------------------------------------
     def step(self) -> dict[str, torch.Tensor]:
         for name in ("M12", "M21"):
-            if self._due(self.worlds[name]):
+            for _ in range(self.target_steps_due(self.worlds[name].target)):
                 self._take_world_step(self.worlds[name])
         metrics = dict(self._update_dynamics())
         for name, world in self.worlds.items():

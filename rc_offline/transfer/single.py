@@ -1,6 +1,6 @@
 """Algorithm 1, single transfer: one source (fixed dataset), one target world, one policy.
 
-Every ``target_every`` updates the current policy takes one budgeted target step; the
+The budgeted target steps are spread evenly over the updates (the current policy acts); the
 domain classifiers learn source-vs-target; source transitions are trained on with the
 compensated reward r~ = r_src + w_dyn * delta_r_dynamics + w_task * delta_r_task; target
 transitions keep their true reward. The same loop runs the baselines (``target``: no source
@@ -93,9 +93,18 @@ def active_compensation(config: TransferConfig, source: SourceData | None) -> Co
     if config.baseline != "none" or source is None:
         return Compensation(False, False, [f"baseline {config.baseline}: no compensation"])
     same_robot = source.robot == load_robot(config.robot)
-    same_task = source.task == load_task(config.task)
+    same_task = source.task == load_task(config.task) and config.source_rewards
     dynamics = config.dynamics_compensation and not same_robot
     task = config.task_compensation and not same_task
+    if not config.source_rewards:
+        if not config.task_compensation:
+            from rc_offline.errors import RcOfflineError
+
+            raise RcOfflineError("--no-source-rewards needs task compensation (the reward "
+                                 "model replaces the missing rewards); drop "
+                                 "--no-task-compensation")
+        notes.append("reward-free source: r_src comes from the reward model fitted on the "
+                     "target budget")
     if config.dynamics_compensation and same_robot:
         notes.append("dynamics compensation off: source and target robots are the same card")
     if config.task_compensation and same_task:
@@ -106,6 +115,8 @@ def active_compensation(config: TransferConfig, source: SourceData | None) -> Co
 class TransferRun:
     """State and loop of one Algorithm-1 run; ``run()`` returns the summary dict."""
 
+    extra_metric_columns: tuple[str, ...] = ()  # CSV columns after METRIC_COLUMNS (Alg. 2, 3)
+
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True):
         self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
@@ -114,7 +125,7 @@ class TransferRun:
         self.device = resolve_device(config.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
         self.robot, self.task = load_robot(config.robot), load_task(config.task)
-        self.source = None if config.baseline == "target" else load_sources(config, self.device)
+        self.source = None if config.baseline == "target" else self._load_source()
         self.comp = active_compensation(config, self.source)
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
@@ -123,12 +134,11 @@ class TransferRun:
                                                         bc_weight=self._bc_weight()),
                          device=self.device)
         self.classifiers = self._make_classifiers() if self.comp.dynamics else None
-        self.reward_model = self._make_reward_model() if (
-            self.comp.task and config.target_reward_model) else None
+        self.reward_model = self._make_reward_model() if self.comp.task and (
+            config.target_reward_model or not config.source_rewards) else None
         self.updates = 0
         self.start_updates = 0 if config.baseline == "target" else min(config.start_updates,
                                                                         config.updates // 5)
-        self.target_every = self._target_every(budget)
         self.abs_delta_ema = 1.0
         self.wall_s = 0.0
         self.refs = references(self.robot, self.task, config.eval_episodes)
@@ -149,16 +159,12 @@ class TransferRun:
         return OnlineSource(self.source, goal_task, n, self.seed), every
 
     # -- set-up -----------------------------------------------------------------------------
+    def _load_source(self) -> SourceData:
+        """The source buffer (Algorithms 2 and 3 override this: they load one world each)."""
+        return load_sources(self.config, self.device)
+
     def _bc_weight(self) -> float:
         return self.config.bc_weight if self.source is not None else 0.0
-
-    def _target_every(self, budget: int) -> int:
-        """Updates per target step: the budget is spent over the first 80% of the updates
-        after ``start_updates``, so the last updates see all target data."""
-        if budget == 0:
-            return 0
-        span = max(1, int(0.8 * (self.config.updates - self.start_updates)))
-        return max(1, span // budget)
 
     def _make_classifiers(self):
         from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
@@ -192,16 +198,26 @@ class TransferRun:
         if self.classifiers is not None:
             self.classifiers.observe_target(1)
 
-    def _due_target_step(self) -> bool:
-        return (self.target_every > 0 and self.target.remaining > 0
-                and self.updates >= self.start_updates
-                and (self.updates - self.start_updates) % self.target_every == 0)
+    def target_steps_due(self, target: TargetWorld | None = None) -> int:
+        """Target steps ``target`` (default: the run's) takes before this update: its budget
+        is spread evenly over the first 80% of the updates after ``start_updates`` (several
+        per update when the budget exceeds the updates, as in high-resource runs)."""
+        target = target or self.target
+        budget = target.target_budget
+        if budget == 0 or self.updates < self.start_updates or target.remaining <= 0:
+            return 0
+        span = max(1, int(0.8 * (self.config.updates - self.start_updates)))
+        done = self.updates - self.start_updates + 1
+        owed = min(budget, -(-budget * done // span))  # ceil
+        return max(0, owed - target.used)
 
     def _source_batch(self, n: int) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
         src = self.source
         idx = src.indices(n, self.generator)
         obs, action, next_obs = src.obs[idx], src.action[idx], src.next_obs[idx]
         reward, done = src.reward[idx], src.done[idx]
+        if not self.config.source_rewards:  # reward-free demonstrations: r_src unknown (0)
+            reward = torch.zeros_like(reward)
         stats: dict[str, torch.Tensor] = {}
         if self.comp.task:
             if self.config.goal_relabel:
@@ -289,7 +305,7 @@ class TransferRun:
                                         tb.reward[idx])
 
     def step(self) -> dict[str, torch.Tensor]:
-        if self._due_target_step():
+        for _ in range(self.target_steps_due()):
             self._take_target_step()
         if self.online is not None and self.updates % self.source_every == 0:
             self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
@@ -322,11 +338,14 @@ class TransferRun:
         out["rng.generator"] = self.generator.get_state()
         return out
 
-    def save_checkpoint(self) -> None:
-        meta = {"updates": self.updates, "target": self.target.state(), "seed": self.seed,
+    def checkpoint_meta(self) -> dict:
+        """JSON part of the checkpoint (subclasses add their own keys)."""
+        return {"updates": self.updates, "target": self.target.state(), "seed": self.seed,
                 "abs_delta_ema": self.abs_delta_ema, "wall_s": self.wall_s,
                 "agent": self.agent.hparams()}
-        self.rundir.save_checkpoint(self.checkpoint_tensors(), meta)
+
+    def save_checkpoint(self) -> None:
+        self.rundir.save_checkpoint(self.checkpoint_tensors(), self.checkpoint_meta())
 
     def restore(self) -> None:
         tensors, meta = self.rundir.load_checkpoint()
@@ -393,7 +412,8 @@ class TransferRun:
         ordered = {"updates": row.pop("updates"), "target_steps": self.target.used, **row,
                    "updates_per_s": (self.updates - since_updates) / max(elapsed, 1e-9),
                    "wall_s": self.wall_s}
-        ordered = {k: _csv_value(ordered.get(k)) for k in METRIC_COLUMNS}
+        ordered = {k: _csv_value(ordered.get(k))
+                   for k in (*METRIC_COLUMNS, *self.extra_metric_columns)}
         self.rundir.append_metrics(ordered)
         return ordered
 
