@@ -17,6 +17,7 @@ config:
 seeds: 5
 variants:
   v5b_low_r_algo: {budget: low_r}
+  v5b_low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: task/target data only
   v5b_high_r_algo: {budget: high_r, updates: high_r}
   target: {baseline: target, budget: low_r}      # SAC on the target only
   target_high_r: {baseline: target, budget: high_r, updates: high_r}

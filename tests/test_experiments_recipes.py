@@ -151,6 +151,11 @@ def test_cli_dry_run(capsys):
 
     assert main(["run", "v5a", "--dry-run", "--seeds", "2", "--updates", "50"]) == 0
     out = capsys.readouterr().out
-    assert "runs/v5a/v5a_low_r_algo/seed1" in out and "v5a: 10 runs" in out
+    assert "runs/v5a/v5a_low_r_algo/seed1" in out and "v5a: 12 runs" in out
+    assert main(["run", "v5a", "--dry-run", "--seeds", "2", "--variants", "source",
+                 "target"]) == 0
+    assert "v5a: 4 runs" in capsys.readouterr().out
+    assert main(["run", "v5a", "--dry-run", "--variants", "sauce"]) == 2
+    assert "unknown variant 'sauce'" in capsys.readouterr().err
     assert main(["run", "v55"]) == 2
     assert "did you mean" in capsys.readouterr().err

@@ -22,6 +22,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--updates", type=int, default=None,
                    help="override every run's SAC updates for a quick look (start_updates, "
                    "eval_every and checkpoint_every scale with it)")
+    r.add_argument("--variants", nargs="+", default=None, metavar="VARIANT",
+                   help="run only these variants of the recipe (default: all)")
     r.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs/")
     r.add_argument("--datasets-dir", type=Path, default=Path("datasets"),
                    help="where source datasets are found or collected (default datasets/)")
@@ -50,7 +52,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     loaded = load_recipe(args.recipe, datasets_dir=args.datasets_dir)
     if args.dry_run:
-        specs = loaded.expand(args.runs_dir, seeds=args.seeds, updates=args.updates)
+        specs = loaded.expand(args.runs_dir, seeds=args.seeds, updates=args.updates,
+                              variants=args.variants)
         for s in specs:
             c = s.config
             print(f"{s.out_dir}  {c.algorithm}/{c.baseline}  {','.join(c.source) or '-'} -> "
@@ -58,7 +61,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{loaded.id}: {len(specs)} runs")
         return 0
     result = run_recipe(loaded, args.runs_dir, seeds=args.seeds, jobs=args.jobs,
-                        updates=args.updates, datasets_dir=args.datasets_dir)
+                        updates=args.updates, datasets_dir=args.datasets_dir,
+                        variants=args.variants)
     done = len(result.results) - len(result.failed)
     print(f"{loaded.id}: {done} runs finished now, {result.counts['finished']} were already "
           f"finished, {result.counts['locked']} locked elsewhere, {len(result.failed)} failed")

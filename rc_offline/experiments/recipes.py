@@ -162,10 +162,17 @@ class LoadedRecipe:
         return self.recipe.id
 
     def expand(self, runs_dir: str | Path = "runs", seeds: int | None = None,
-               updates: int | None = None) -> list[RunSpec]:
+               updates: int | None = None, variants: list[str] | None = None) -> list[RunSpec]:
         """Runs ordered seed-major (every variant's seed 0 first), so partial results
         already cover all variants. ``updates`` shortens every run for a quick look,
-        scaling start_updates, eval_every and checkpoint_every with it."""
+        scaling start_updates, eval_every and checkpoint_every with it; ``variants`` keeps
+        only those variants."""
+        unknown = sorted(set(variants or ()) - set(self.configs))
+        if unknown:
+            from rc_offline.errors import suggest
+
+            raise RcOfflineError(f"recipe {self.id}: unknown variant {unknown[0]!r} "
+                                 f"({suggest(unknown[0], list(self.configs))})")
         n_seeds = self.recipe.seeds if seeds is None else seeds
         if n_seeds < 1:
             raise RcOfflineError(f"--seeds must be >= 1, got {n_seeds}")
@@ -175,6 +182,8 @@ class LoadedRecipe:
         specs = []
         for seed in range(n_seeds):
             for variant, config in self.configs.items():
+                if variants and variant not in variants:
+                    continue
                 if updates is not None:
                     config = shortened(config, updates)
                 specs.append(RunSpec(self.id, variant, seed, config,

@@ -280,11 +280,11 @@ class RecipeResult:
 
 def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int | None = None,
                jobs: int = 1, updates: int | None = None, datasets_dir: str | Path = "datasets",
-               log: Log = _stderr) -> RecipeResult:
+               log: Log = _stderr, variants: list[str] | None = None) -> RecipeResult:
     """Run (or resume) every variant x seed of ``loaded``; returns what happened."""
     if jobs < 1:
         raise RcOfflineError(f"--jobs must be >= 1, got {jobs}")
-    specs = loaded.expand(runs_dir, seeds=seeds, updates=updates)
+    specs = loaded.expand(runs_dir, seeds=seeds, updates=updates, variants=variants)
     todo, counts = plan(specs, log)
     results: list[RunResult] = []
     try:

@@ -74,11 +74,16 @@ class TransferConfig:
                                      "the target card's formula", False)
     classifier_features: str = spec("classifier inputs: robot (joint state, no goal) or all",
                                     "robot", choices=("robot", "all"))
-    classifier_noise: float = spec("std of Gaussian noise on classifier inputs (training only)",
-                                   0.1, min=0.0)
+    classifier_noise: float = spec("std of Gaussian noise on the standardised classifier "
+                                   "inputs, training only (DARC's 1.0; measured better than "
+                                   "0.1 and 0.3 on V1)", 1.0, min=0.0)
     classifier_every: int = spec("SAC updates per classifier update", 1, min=1)
     classifier_warmup: int = spec("target transitions seen before delta_r_dynamics is used",
                                   200, min=0)
+    delta_r_center: bool = spec("subtract the batch mean of delta_r_dynamics (a constant shift "
+                                "leaves a fixed-horizon optimum unchanged but biases mixed "
+                                "source/target batches towards target-visited states; measured "
+                                "better on V1)", True)
     delta_r_clip: float = spec("clip delta_r_dynamics to +-this (0 = off, logged when on)",
                                0.0, min=0.0)
     bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples "

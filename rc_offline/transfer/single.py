@@ -174,7 +174,12 @@ class TransferRun:
         cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
                                min_target_transitions=self.config.classifier_warmup,
                                clip=self.config.delta_r_clip or None)
-        return DomainClassifiers(ACTION_DIM, cfg, device=self.device)
+        classifiers = DomainClassifiers(ACTION_DIM, cfg, device=self.device)
+        # standardise inputs with source statistics, so noise_std is in units of spread
+        idx = self.source.indices(min(len(self.source), 20_000), self.generator)
+        classifiers.set_input_stats(self.source.obs[idx], self.source.action[idx],
+                                    self.source.next_obs[idx])
+        return classifiers
 
     def _make_reward_model(self):
         from rc_offline.compensation.task import RewardModel
@@ -234,6 +239,8 @@ class TransferRun:
         if self.classifiers is not None and self.classifiers.warmed_up:
             delta_dyn, dyn_stats = self.classifiers.delta_r_dynamics(obs, action, next_obs,
                                                                      with_metrics=True)
+            if self.config.delta_r_center:
+                delta_dyn = delta_dyn - delta_dyn.mean()
             reward = reward + self.config.w_dynamics * delta_dyn
             stats["delta_r_dynamics"] = dyn_stats["delta_r_dyn_mean"]
             if self.config.delta_r_clip:
