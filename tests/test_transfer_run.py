@@ -110,3 +110,15 @@ def test_learned_target_reward_and_online_source(tmp_path, make_dataset):
 
     logged = load_dataset(out / "source_rollouts")
     assert len(logged) == 100 and logged.robot.name == "arm1"
+
+
+def test_compensation_exploration_adapts_theta(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=2)
+    config = TransferConfig(source=[str(source)], robot="arm2", task="euclid", explore_theta=1.0,
+                            **{**TINY, "updates": 90})
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "x", progress=False)
+    theta = pd.read_csv(out / "metrics.csv")["theta"]
+    assert theta.notna().all() and theta.iloc[0] == 1.0  # first evaluation sets the reference
+    explore = summary["exploration"]
+    assert explore["theta"] == pytest.approx(theta.iloc[-1])
+    assert explore["increases"] + explore["decreases"] == len(theta) - 1

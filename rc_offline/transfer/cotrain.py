@@ -156,7 +156,7 @@ class CoTrainRun(ExtraColumnsLog, TransferRun):
     """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
 
     extra_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
-                     "theta", "source_theta", "mixed", "delta_r_dynamics_reverse",
+                     "source_theta", "mixed", "delta_r_dynamics_reverse",
                      "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",
                      "source_actor_loss", "source_alpha", "source_q_mean")
 
@@ -193,7 +193,6 @@ class CoTrainRun(ExtraColumnsLog, TransferRun):
             self.classifiers = CoTrainedDynamics(self.classifiers, self._make_classifiers(),
                                                  self.beta)
             self.classifiers.observe_target(n_prior)
-        self.explorer = ThetaController(config.explore_theta)
         self.source_explorer = ThetaController(config.explore_theta)
         self.source_refs = references(self.source.robot, self.source.task,
                                       config.eval_episodes)
@@ -252,12 +251,6 @@ class CoTrainRun(ExtraColumnsLog, TransferRun):
             scale = pad_alpha_scale(self.source_explorer.alpha_scale(parts[0]["delta"]), size)
         return Batch(alpha_scale=scale, **cat), stats
 
-    def _alpha_scale(self, parts: list[dict], size: int) -> torch.Tensor | None:
-        """pi_target's per-sample temperature from the adaptive theta (exploration.py)."""
-        if "delta" not in parts[0]:
-            return None
-        return pad_alpha_scale(self.explorer.alpha_scale(parts[0]["delta"]), size)
-
     # -- one iteration of Algorithm 2 -------------------------------------------------------
     def step(self) -> dict[str, torch.Tensor]:
         self.mixing = self.updates % self.r_co == 0
@@ -283,14 +276,12 @@ class CoTrainRun(ExtraColumnsLog, TransferRun):
         out.update({"source_eval_return": res.mean_return,
                     "source_eval_score": self.source_refs.score(res.mean_return),
                     "source_eval_success": res.success_rate})
-        out["theta"] = self.explorer.observe(out["eval_return"])
         out["source_theta"] = self.source_explorer.observe(res.mean_return)
         return out
 
     def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
         out = super().checkpoint_tensors()
         out.update({f"source_agent.{k}": v for k, v in self.source_agent.state_dict().items()})
-        out["explore.target"] = self.explorer.state_tensor()
         out["explore.source"] = self.source_explorer.state_tensor()
         return out
 
@@ -300,7 +291,6 @@ class CoTrainRun(ExtraColumnsLog, TransferRun):
         n = len("source_agent.")
         self.source_agent.load_state_dict(
             {k[n:]: v for k, v in tensors.items() if k.startswith("source_agent.")})
-        self.explorer.load_state_tensor(tensors["explore.target"])
         self.source_explorer.load_state_tensor(tensors["explore.source"])
 
     def summary(self, latest: dict) -> dict:

@@ -30,6 +30,7 @@ from rc_offline.envs.tasks import (
 )
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.sources import SourceData, load_sources
 
@@ -139,7 +140,7 @@ class TransferRun:
         self.updates = 0
         self.start_updates = 0 if config.baseline == "target" else min(config.start_updates,
                                                                         config.updates // 5)
-        self.abs_delta_ema = 1.0
+        self.explorer = ThetaController(config.explore_theta)
         self.wall_s = 0.0
         self.refs = references(self.robot, self.task, config.eval_episodes)
         self.online, self.source_every = self._make_online()
@@ -247,7 +248,7 @@ class TransferRun:
                 stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
         batch = {"obs": obs, "action": action, "reward": reward, "next_obs": next_obs,
                  "done": done, "bc_mask": torch.ones(n, device=self.device)}
-        if self.config.explore_theta > 0 and delta_dyn is not None:
+        if self.explorer.active and delta_dyn is not None:
             batch["delta"] = delta_dyn
         return batch, stats
 
@@ -276,14 +277,11 @@ class TransferRun:
         return Batch(alpha_scale=alpha_scale, **cat), stats
 
     def _alpha_scale(self, parts: list[dict], size: int) -> torch.Tensor | None:
-        """Compensation-driven exploration: alpha(s,a) = alpha (1 + theta |dr| / scale)."""
-        if self.config.explore_theta <= 0 or "delta" not in parts[0]:
+        """Compensation-driven exploration: alpha(s,a) = alpha (1 + theta |dr| / scale) on
+        the dynamics-compensated source samples; None (plain SAC) while theta = 0."""
+        if "delta" not in parts[0]:
             return None
-        delta = parts[0]["delta"].abs()
-        self.abs_delta_ema = 0.99 * self.abs_delta_ema + 0.01 * float(delta.mean())
-        scale = torch.ones(size, device=self.device)
-        scale[: delta.numel()] += self.config.explore_theta * delta / max(self.abs_delta_ema, 1e-6)
-        return scale
+        return pad_alpha_scale(self.explorer.alpha_scale(parts[0]["delta"]), size)
 
     def _update_classifiers(self) -> dict[str, torch.Tensor]:
         if (self.classifiers is None or self.target_buffer.size == 0
@@ -329,8 +327,11 @@ class TransferRun:
     def evaluate(self) -> dict[str, float]:
         result = evaluate(ActorPolicy(self.agent.act), self.robot, self.task,
                           self.config.eval_episodes)
-        return {"eval_return": result.mean_return, "eval_score": self.refs.score(result.mean_return),
-                "eval_success": result.success_rate, "eval_final_distance": result.final_distance}
+        out = {"eval_return": result.mean_return, "eval_score": self.refs.score(result.mean_return),
+               "eval_success": result.success_rate, "eval_final_distance": result.final_distance}
+        if self.config.explore_theta > 0:  # theta adapts to whether exploration pays off
+            out["theta"] = self.explorer.observe(result.mean_return)
+        return out
 
     def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
         out = {f"agent.{k}": v for k, v in self.agent.state_dict().items()}
@@ -341,6 +342,7 @@ class TransferRun:
         out.update(self.target_buffer.tensors())
         if self.online is not None:
             out.update(self.source.online_tensors())
+        out["explore.target"] = self.explorer.state_tensor()
         out["rng.torch"] = torch.get_rng_state()
         out["rng.generator"] = self.generator.get_state()
         return out
@@ -348,7 +350,7 @@ class TransferRun:
     def checkpoint_meta(self) -> dict:
         """JSON part of the checkpoint (subclasses add their own keys)."""
         return {"updates": self.updates, "target": self.target.state(), "seed": self.seed,
-                "abs_delta_ema": self.abs_delta_ema, "wall_s": self.wall_s,
+                "wall_s": self.wall_s,
                 "agent": self.agent.hparams()}
 
     def save_checkpoint(self) -> None:
@@ -371,7 +373,8 @@ class TransferRun:
         self.generator.set_state(tensors["rng.generator"])
         self.updates = int(meta["updates"])
         self.target.restore(meta["target"])
-        self.abs_delta_ema, self.wall_s = float(meta["abs_delta_ema"]), float(meta["wall_s"])
+        self.explorer.load_state_tensor(tensors["explore.target"])
+        self.wall_s = float(meta["wall_s"])
         self.rundir.truncate_metrics(self.updates)
 
     # -- the loop -----------------------------------------------------------------------------
@@ -436,6 +439,7 @@ class TransferRun:
             "expert_return": self.refs.expert, "floor_return": self.refs.floor,
             "compensation": {"dynamics": self.comp.dynamics, "task": self.comp.task,
                              "notes": self.comp.notes},
+            "exploration": self.explorer.state_dict(),
             "wall_s": self.wall_s,
         }
 
@@ -444,7 +448,7 @@ METRIC_COLUMNS = (
     "updates", "target_steps", "eval_return", "eval_score", "eval_success",
     "eval_final_distance", "classifier_loss", "acc_sa", "acc_sas", "delta_r_dynamics",
     "delta_r_task", "delta_r_clipped", "alpha", "critic_loss", "actor_loss", "alpha_loss",
-    "q_mean", "entropy", "bc_loss", "reward_model_loss", "updates_per_s", "wall_s")
+    "q_mean", "entropy", "bc_loss", "reward_model_loss", "theta", "updates_per_s", "wall_s")
 
 
 def _csv_value(value) -> str | float:
