@@ -28,7 +28,6 @@ to the learned (dynamics) term, as in the paper's formula.
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import torch
 
@@ -40,10 +39,8 @@ from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.single import (
-    METRIC_COLUMNS,
     TargetBuffer,
     TransferRun,
-    _csv_value,
 )
 from rc_offline.transfer.sources import SourceData, load_sources
 
@@ -135,27 +132,10 @@ class CoTrainedDynamics:
                 {k[n:]: v for k, v in state.items() if k.startswith(name + ".")})
 
 
-class ExtraColumnsLog:
-    """Mixin: the metrics CSV with ``METRIC_COLUMNS`` first, then ``extra_columns``."""
-
-    extra_columns: tuple[str, ...] = ()
-
-    def _log(self, row: dict, since: float, since_updates: int) -> dict:
-        # same row as TransferRun._log, plus the extra columns (see the report's hook diff)
-        elapsed = time.perf_counter() - since
-        self.wall_s += elapsed
-        ordered = {"updates": row.pop("updates"), "target_steps": self.target.used, **row,
-                   "updates_per_s": (self.updates - since_updates) / max(elapsed, 1e-9),
-                   "wall_s": self.wall_s}
-        ordered = {k: _csv_value(ordered.get(k)) for k in (*METRIC_COLUMNS, *self.extra_columns)}
-        self.rundir.append_metrics(ordered)
-        return ordered
-
-
-class CoTrainRun(ExtraColumnsLog, TransferRun):
+class CoTrainRun(TransferRun):
     """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
 
-    extra_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
+    extra_metric_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
                      "source_theta", "mixed", "delta_r_dynamics_reverse",
                      "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",
                      "source_actor_loss", "source_alpha", "source_q_mean")

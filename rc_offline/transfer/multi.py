@@ -40,7 +40,6 @@ from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.cotrain import (
-    ExtraColumnsLog,
     load_one_source,
     refuse_unsupported,
     setting,
@@ -136,10 +135,10 @@ class Transfer:
     compensation: SharedDynamics | SharedTaskCompensation
 
 
-class MultiTransferRun(ExtraColumnsLog, TransferRun):
+class MultiTransferRun(TransferRun):
     """State and loop of one Algorithm-3 run; ``run()`` returns the summary dict."""
 
-    extra_columns = tuple(f"{w.lower()}_{k}" for w in WORLDS for k in
+    extra_metric_columns = tuple(f"{w.lower()}_{k}" for w in WORLDS for k in
                           ("eval_return", "eval_score", "eval_success", "theta")) + (
         "m12_target_steps", "m21_target_steps")
 
