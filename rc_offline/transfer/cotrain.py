@@ -140,6 +140,10 @@ class CoTrainRun(TransferRun):
                      "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",
                      "source_actor_loss", "source_alpha", "source_q_mean")
 
+    def _load_source(self) -> SourceData:
+        """Only the first dataset is Algorithm 1's source; the second is loaded apart."""
+        return load_one_source(self.config, self.config.source[0], self.device)
+
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True):
         refuse_unsupported(config, "cotrain")
@@ -155,9 +159,7 @@ class CoTrainRun(TransferRun):
                                  f"{self.beta}, r_co {self.r_co}")
         # Algorithm 1's set-up with R1's dataset as the source: target world, budget, buffer,
         # pi_target, theta_st classifiers, reward model, schedule, references
-        super().__init__(dataclasses.replace(config, source=config.source[:1]), seed, rundir,
-                         progress)
-        self.config = config
+        super().__init__(config, seed, rundir, progress)
         self.prior = self._load_prior()
         n_prior = 0 if self.prior is None else len(self.prior)
         if n_prior:  # R2's own data joins its budgeted transitions (it is not budgeted)

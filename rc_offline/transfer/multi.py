@@ -142,6 +142,10 @@ class MultiTransferRun(TransferRun):
                           ("eval_return", "eval_score", "eval_success", "theta")) + (
         "m12_target_steps", "m21_target_steps")
 
+    def _load_source(self) -> SourceData:
+        """Only the first dataset is Algorithm 1's source; the second is loaded apart."""
+        return load_one_source(self.config, self.config.source[0], self.device)
+
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True):
         refuse_unsupported(config, "multi")
@@ -156,9 +160,7 @@ class MultiTransferRun(TransferRun):
             raise RcOfflineError(f"multi: mix_alpha must be in [0, 1], got {self.mix_alpha}")
         # Algorithm 1's set-up for the primary target with M11 as source: the primary
         # TargetWorld, its buffer and learner, the schedule, references, RNG
-        super().__init__(dataclasses.replace(config, source=config.source[:1]), seed, rundir,
-                         progress)
-        self.config = config
+        super().__init__(config, seed, rundir, progress)
         d11 = self.source
         d22 = load_one_source(config, config.source[1], self.device)
         r1, t1, r2, t2 = d11.robot, d11.task, d22.robot, d22.task
