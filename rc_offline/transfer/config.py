@@ -86,6 +86,9 @@ class TransferConfig:
                                 "better on V1)", True)
     delta_r_clip: float = spec("clip delta_r_dynamics to +-this (0 = off, logged when on)",
                                0.0, min=0.0)
+    reward_scale: float = spec("multiply every learning reward by this (SAC's reward scale: "
+                               "with per-step rewards ~0.1 the entropy bonus otherwise "
+                               "dominates)", 1.0, min=0.0, strict_min=True)
     bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples "
                             "(TD3+BC-style; 0 = off)", 0.0, min=0.0)
     explore_theta: float = spec("compensation-driven exploration theta (0 = plain SAC)", 0.0,

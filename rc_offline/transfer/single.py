@@ -273,6 +273,8 @@ class TransferRun:
                 parts.append(self._target_batch(n_tgt))
         keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask")
         cat = {k: torch.cat([p[k] for p in parts]) for k in keys}
+        if cfg.reward_scale != 1.0:
+            cat["reward"] = cat["reward"] * cfg.reward_scale
         alpha_scale = self._alpha_scale(parts, size)
         return Batch(alpha_scale=alpha_scale, **cat), stats
 
