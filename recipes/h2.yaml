@@ -20,8 +20,8 @@ seeds: 5
 variants:
   h2_low_r_algo: {budget: low_r}
   h2_high_r_algo: {budget: high_r, updates: high_r}
-  # reward-free demonstrations: r_tgt from a reward model fit on the target budget
-  h2_reward_free_low_r_algo: {budget: low_r, target_reward_model: true}
+  # reward-free demonstrations: every source reward from a reward model fit on the target budget
+  h2_reward_free_low_r_algo: {budget: low_r, source_rewards: false}
   target: {baseline: target, budget: low_r}
   target_high_r: {baseline: target, budget: high_r, updates: high_r}
   source: {baseline: source}
