@@ -89,8 +89,10 @@ class TransferConfig:
     reward_scale: float = spec("multiply every learning reward by this (SAC's reward scale: "
                                "with per-step rewards ~0.1 the entropy bonus otherwise "
                                "dominates)", 1.0, min=0.0, strict_min=True)
-    bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples "
-                            "(TD3+BC-style; 0 = off)", 0.0, min=0.0)
+    bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples whose "
+                            "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
+                            "offline ablation on arm1/euclid: 0 -> 63.5, 0.4 -> 65.7, "
+                            "2.5 -> 71.9", 2.5, min=0.0)
     explore_theta: float = spec("compensation-driven exploration theta (0 = plain SAC)", 0.0,
                                 min=0.0)
     beta: float = spec("Alg. 2: weight of a direction's own delta_r_dynamics when mixed with "

@@ -165,7 +165,11 @@ class TransferRun:
         return load_sources(self.config, self.device)
 
     def _bc_weight(self) -> float:
-        return self.config.bc_weight if self.source is not None else 0.0
+        """BC needs fixed-dataset actions taken for the goal the learner sees: none when
+        there is no source, and none when every source goal is relabelled."""
+        if self.source is None or (self.comp.task and self.config.goal_relabel):
+            return 0.0
+        return self.config.bc_weight
 
     def _make_classifiers(self):
         from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
@@ -225,10 +229,13 @@ class TransferRun:
         if not self.config.source_rewards:  # reward-free demonstrations: r_src unknown (0)
             reward = torch.zeros_like(reward)
         stats: dict[str, torch.Tensor] = {}
+        # behaviour cloning only where the recorded action was taken for the goal seen
+        bc_mask = torch.ones(n, device=self.device)
         if self.comp.task:
             if self.config.goal_relabel:
                 goals = sample_goals_torch(self.task, n, self.generator, self.device)
                 obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+                bc_mask = torch.zeros(n, device=self.device)
             if self.reward_model is not None:
                 r_tgt = self.reward_model.predict(obs, action, next_obs)
             else:
@@ -247,7 +254,7 @@ class TransferRun:
             if self.config.delta_r_clip:
                 stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
         batch = {"obs": obs, "action": action, "reward": reward, "next_obs": next_obs,
-                 "done": done, "bc_mask": torch.ones(n, device=self.device)}
+                 "done": done, "bc_mask": bc_mask}
         if self.explorer.active and delta_dyn is not None:
             batch["delta"] = delta_dyn
         return batch, stats
