@@ -188,12 +188,18 @@ def read_info(root: Path) -> dict:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise RcOfflineError(f"{info_path}: not valid JSON ({err.__class__.__name__}); "
                              "re-download the dataset") from None
+    if not isinstance(info, dict):
+        raise RcOfflineError(f"{info_path}: expected a JSON object, got {type(info).__name__}; "
+                             "re-download the dataset")
     version = info.get("codebase_version")
     if version != CODEBASE_VERSION:
         raise RcOfflineError(f"{info_path}: codebase_version is {version!r}, expected "
                              f"{CODEBASE_VERSION!r}; convert it with lerobot's "
                              "convert_dataset_v21_to_v30 or re-collect it")
     features = info.get("features") or {}
+    if not isinstance(features, dict):
+        raise RcOfflineError(f"{info_path}: field 'features' must be a mapping of feature "
+                             f"name to dtype and shape, got {type(features).__name__}")
     expected = {k: (v["dtype"], tuple(v["shape"])) for k, v in dataset_features().items()}
     expected.update(_EXTRA_COLUMNS)
     for key, (dtype, shape) in expected.items():
@@ -201,7 +207,12 @@ def read_info(root: Path) -> dict:
             raise RcOfflineError(f"{info_path}: missing feature {key!r}; rc-offline datasets "
                                  "need observation.state, action, next.observation.state, "
                                  "next.reward, next.done, next.truncated")
-        got = (features[key].get("dtype"), tuple(features[key].get("shape") or ()))
+        feature = features[key]
+        raw_shape = feature.get("shape") if isinstance(feature, dict) else None
+        if not isinstance(feature, dict) or not isinstance(raw_shape, list | tuple | None):
+            raise RcOfflineError(f"{info_path}: feature {key!r} must be a mapping with a dtype "
+                                 f"and a list shape, got {feature!r:.60}")
+        got = (feature.get("dtype"), tuple(raw_shape or ()))
         if got != (dtype, shape):
             raise RcOfflineError(f"{info_path}: feature {key!r} is {got[0]} of shape "
                                  f"{list(got[1])}, expected {dtype} of shape {list(shape)}")
@@ -214,6 +225,9 @@ def _check_layout(root: Path, info: dict, names: Sequence[str] | None) -> None:
     got = info["features"]["observation.state"].get("names")
     if isinstance(got, dict):  # lerobot also allows {"axes": [...]}
         got = next(iter(got.values()), None)
+    if got is not None and not isinstance(got, list | tuple):
+        raise RcOfflineError(f"{root / INFO_PATH}: feature 'observation.state' names must be "
+                             f"a list of {len(names)} names, got {got!r:.60}")
     if got is not None and list(got) != list(names):
         raise RcOfflineError(f"{root / INFO_PATH}: observation layout {list(got)} differs from "
                              f"the target's {list(names)}; datasets of one buffer must share "
@@ -237,6 +251,10 @@ def _read_columns(root: Path, info: dict) -> dict[str, np.ndarray]:
             msg = str(err).splitlines()[0] if str(err) else err.__class__.__name__
             raise RcOfflineError(f"{f}: corrupt or unreadable parquet ({msg}); re-download or "
                                  "re-collect the dataset") from None
+        missing = [c for c in wanted if c not in table.column_names]  # read() skips them
+        if missing:
+            raise RcOfflineError(f"{f}: no column {missing[0]!r} (as meta/info.json lists); "
+                                 "re-download or re-collect the dataset")
         for c in wanted:
             parts[c].append(_column_array(f, c, table.column(c), info["features"][c]))
     return {c: np.concatenate(p) for c, p in parts.items()}
@@ -279,16 +297,24 @@ def _source(root: Path, info: dict, n: int) -> DatasetSource:
     except FileNotFoundError:
         raise RcOfflineError(f"{meta_path}: missing, so the robot and task cards are unknown; "
                              "write datasets with rc-offline collect/import") from None
-    except (OSError, json.JSONDecodeError) as err:
-        raise RcOfflineError(f"{meta_path}: unreadable ({err.__class__.__name__})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise RcOfflineError(f"{meta_path}: unreadable ({err.__class__.__name__}); re-collect "
+                             "the dataset") from None
     try:
         robot = robot_from_dict(meta["robot"], f"{meta_path}: robot")
         task = task_from_dict(meta["task"], f"{meta_path}: task")
     except (KeyError, TypeError):
         raise RcOfflineError(f"{meta_path}: no robot/task card; re-collect the dataset") from None
+    counts = {}
+    for key in ("total_episodes", "fps"):
+        value = info.get(key, 0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise RcOfflineError(f"{root / INFO_PATH}: field {key!r} must be a whole number "
+                                 f">= 0, got {value!r:.40}; re-download the dataset")
+        counts[key] = value
     return DatasetSource(root=root, robot=robot, task=task, policy=meta.get("policy"),
-                         seed=meta.get("seed"), episodes=int(info.get("total_episodes", 0)),
-                         frames=n, fps=int(info.get("fps", 0)), metadata=meta)
+                         seed=meta.get("seed"), episodes=counts["total_episodes"],
+                         frames=n, fps=counts["fps"], metadata=meta)
 
 
 def _load_one(root: Path, observation_names: Sequence[str] | None

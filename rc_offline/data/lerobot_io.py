@@ -122,7 +122,15 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
     if path in _HELD:
         yield path
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
+    # folders made for the lock go again if nothing was written in them (a refused command
+    # leaves no empty datasets/ behind); deepest first
+    created = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # e.g. --out under a regular file, or a read-only file system
+        raise RcOfflineError(f"{out_dir}: cannot create the output directory "
+                             f"({err.strerror or err.__class__.__name__}); choose a writable "
+                             "--out") from None
     for _ in range(2):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -137,6 +145,10 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
                     f"it to finish, or delete {path} if that process is not rc-offline") from None
             path.unlink(missing_ok=True)  # stale lock of a crashed writer
             continue
+        except OSError as err:
+            raise RcOfflineError(f"{out_dir}: cannot write in {path.parent} "
+                                 f"({err.strerror or err.__class__.__name__}); choose a "
+                                 "writable --out") from None
         with os.fdopen(fd, "w") as f:
             f.write(str(os.getpid()))
         break
@@ -148,6 +160,11 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
     finally:
         _HELD.discard(path)
         path.unlink(missing_ok=True)
+        for folder in created:
+            try:
+                folder.rmdir()  # only if empty
+            except OSError:
+                break
 
 
 def _remove_stale_partials(out_dir: Path) -> None:
@@ -283,7 +300,7 @@ def read_rc_metadata(root: Path) -> dict:
     except FileNotFoundError:
         raise RcOfflineError(f"{path}: missing; not an rc-offline dataset (write it with "
                              "rc-offline collect or import)") from None
-    except (OSError, json.JSONDecodeError) as err:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise RcOfflineError(f"{path}: unreadable ({err.__class__.__name__}); rewrite the "
                              "dataset") from None
 
@@ -419,6 +436,10 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
     robot, task = cards_of(transitions.metadata)
     fps = fps_of(robot)
     task_text = task_text or task.description
+    if repo_id is not None:  # a user's repo id: no path tricks (collect/import --repo-id)
+        from rc_offline.data.buffer import check_repo_id
+
+        check_repo_id(repo_id)
     repo_id = repo_id or default_repo_id(out_dir)
     bounds = episode_bounds(transitions)
     with writer_lock(out_dir), sigterm_as_interrupt():
@@ -438,6 +459,7 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
             else:
                 _write_per_frame(ds, transitions, bounds, task_text, progress)
             ds.finalize()
+            _stable_stats(tmp, ds.meta.features)
             meta = rc_metadata(transitions, robot, task, task_text)
             (tmp / RC_META_PATH).write_text(json.dumps(meta, indent=2) + "\n")
             dataset_card(ds.meta.info, meta, repo_id).save(tmp / "README.md")
@@ -449,6 +471,24 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     return out_dir
+
+
+def _stable_stats(root: Path, features: dict) -> None:
+    """Rewrite ``meta/stats.json`` with its keys in feature order.
+
+    lerobot aggregates episode stats over a ``set`` of keys, so their order in the file
+    changes with the process's hash seed; in feature order, the same transitions give the
+    same bytes. The values are untouched (JSON floats round-trip exactly).
+    """
+    from lerobot.utils.io_utils import write_json
+
+    path = root / "meta" / "stats.json"
+    if not path.exists():
+        return
+    stats = json.loads(path.read_text())
+    rank = {k: i for i, k in enumerate(features)}
+    write_json({k: stats[k] for k in sorted(stats, key=lambda k: (rank.get(k, len(rank)), k))},
+               path)
 
 
 def check_free(out_dir: Path, overwrite: bool) -> None:

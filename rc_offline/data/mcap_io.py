@@ -101,9 +101,15 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
     dumps = json.JSONEncoder(separators=(",", ":")).encode
 
     tmp = out.with_name(f".{out.name}.partial")
-    out.parent.mkdir(parents=True, exist_ok=True)
     try:
-        with open(tmp, "wb") as f:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        f = open(tmp, "wb")  # noqa: SIM115 - closed by the with below
+    except OSError as err:  # e.g. an output under a regular file, a read-only file system
+        raise RcOfflineError(f"{out}: cannot write the MCAP file "
+                             f"({err.strerror or err.__class__.__name__}); choose a writable "
+                             "output path") from None
+    try:
+        with f:
             writer = Writer(f, compression=CompressionType.ZSTD)
             writer.start(profile=PROFILE, library="rc-offline")
             channels = {}
@@ -152,8 +158,11 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
 
 def read_mcap(path: str | Path):
     """Transitions (with rc-offline metadata) from an MCAP file written by :func:`export_mcap`."""
+    import struct
+
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
+    from zstandard import ZstdError
 
     from rc_offline.data.transitions import Transitions
 
@@ -180,32 +189,46 @@ def read_mcap(path: str | Path):
                     flags[key] = (body["done"], body["truncated"])
     except FileNotFoundError:
         raise RcOfflineError(f"{path}: file not found") from None
-    except (McapError, OSError, ValueError, KeyError, TypeError) as err:
+    except (McapError, OSError, ValueError, KeyError, TypeError, IndexError, struct.error,
+            ZstdError, RuntimeError) as err:  # truncated or corrupt records, chunks (lz4)
         raise RcOfflineError(f"{path}: not a readable rc-offline MCAP file "
                              f"({err.__class__.__name__}: {str(err)[:80]})") from None
     if meta is None:
         raise RcOfflineError(f"{path}: no '{METADATA_NAME}' metadata record (robot/task cards); "
                              "only MCAP files written by rc-offline export can be imported")
-    keys = sorted(rows["state"])
+    try:
+        keys = sorted(rows["state"])
+    except TypeError:  # episode/frame indices that are not all integers
+        raise RcOfflineError(f"{path}: episode_index/frame_index of {PREFIX}/state messages "
+                             "are not integers; only logs from rc-offline export import") \
+            from None
     if not keys:
         raise RcOfflineError(f"{path}: no messages on {PREFIX}/state; nothing to import")
     for stream in ("action", "next_state", "reward"):
         if len(rows[stream]) != len(keys) or any(k not in rows[stream] for k in keys):
             raise RcOfflineError(f"{path}: {PREFIX}/{stream} does not have one message per "
                                  f"{PREFIX}/state message; the log is incomplete")
-    index = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
-    f32 = np.float32
-    flag = np.asarray([flags[k] for k in keys], dtype=bool).reshape(-1, 2)
+    try:
+        index = np.asarray(keys, dtype=np.int64).reshape(-1, 2)
+        f32 = np.float32
+        columns = {name: np.asarray([rows[stream][k] for k in keys], dtype=f32)
+                   for name, stream in (("observation", "state"), ("action", "action"),
+                                        ("next_observation", "next_state"),
+                                        ("reward", "reward"))}
+        flag = np.asarray([flags[k] for k in keys], dtype=bool).reshape(-1, 2)
+    except (ValueError, TypeError) as err:  # messages of the wrong shape or type
+        raise RcOfflineError(f"{path}: messages do not match the rc-offline schemas "
+                             f"({str(err)[:80]}); only logs from rc-offline export import") \
+            from None
+    if not isinstance(meta, dict):
+        raise RcOfflineError(f"{path}: the '{METADATA_NAME}' metadata record is not a JSON "
+                             "object; only logs from rc-offline export import")
     metadata = {k: meta.get(k) for k in ("robot", "task", "policy", "seed")}
     metadata["rc_offline_version"] = meta.get("rc_offline_version")
     metadata.update(meta.get("extra") or {})
     metadata["task_text"] = meta.get("task_text")
     return Transitions(
-        observation=np.asarray([rows["state"][k] for k in keys], dtype=f32),
-        action=np.asarray([rows["action"][k] for k in keys], dtype=f32),
-        next_observation=np.asarray([rows["next_state"][k] for k in keys], dtype=f32),
-        reward=np.asarray([rows["reward"][k] for k in keys], dtype=f32),
-        done=flag[:, 0], truncated=flag[:, 1],
+        **columns, done=flag[:, 0], truncated=flag[:, 1],
         episode_index=index[:, 0], frame_index=index[:, 1], metadata=metadata)
 
 
