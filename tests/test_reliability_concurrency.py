@@ -123,8 +123,6 @@ def _partial_run(root: Path, pid: int) -> Path:
     return run
 
 
-@pytest.mark.xfail(strict=True, reason="RunDirectory.reopen ignores the .lock of a live "
-                   "writer: a second `transfer --resume` writes the same run directory")
 def test_resume_refuses_a_run_another_process_is_writing(sleeper, tmp_path, capsys):
     run = _partial_run(tmp_path, sleeper.pid)
     before = snapshot(tmp_path)
@@ -133,8 +131,6 @@ def test_resume_refuses_a_run_another_process_is_writing(sleeper, tmp_path, caps
     assert snapshot(tmp_path) == before
 
 
-@pytest.mark.xfail(strict=True, reason="RunDirectory.create(overwrite=True) deletes a run "
-                   "directory whose .lock names a live process")
 def test_overwrite_refuses_a_run_another_process_is_writing(sleeper, tmp_path, capsys):
     run = _partial_run(tmp_path, sleeper.pid)
     before = snapshot(tmp_path)

@@ -266,8 +266,6 @@ def test_random_recipes_load_or_fail_cleanly(tmp_path):
     fuzz()
 
 
-@pytest.mark.xfail(strict=True, reason="recipes.variant_config tests `item in by_name` on "
-                   "unhashable source items: TypeError instead of a one-line error")
 @pytest.mark.parametrize("item", [{"robot": "arm1"}, ["arm1-euclid-random-2"]])
 def test_recipe_source_item_that_is_not_a_name(item, tmp_path):
     from rc_offline.experiments.recipes import load_recipe

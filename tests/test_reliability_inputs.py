@@ -268,10 +268,6 @@ def test_budget_zero_is_fine_for_the_source_baseline(small_dataset, tmp_path, mo
     assert summary["target_steps_used"] == 0 == summary["target_budget"]
 
 
-@pytest.mark.xfail(strict=True, reason="TransferConfig.validate accepts budget 0 for a "
-                   "compensated transfer (it runs without target data: no dynamics "
-                   "compensation is possible) and for --baseline target (it crashes with "
-                   "RuntimeError in TargetBuffer.indices)")
 @pytest.mark.parametrize("baseline", ["none", "target"])
 def test_budget_zero_is_refused_unless_source_baseline(baseline, cli, small_dataset, tmp_path):
     cli(["transfer", "--baseline", baseline, "--source", small_dataset, "--budget", "0",
@@ -323,9 +319,6 @@ def test_import_checks_its_repo_id(small_dataset, tmp_path, cli):
         "repo id '../../x' is not valid")
 
 
-@pytest.mark.xfail(strict=True, reason="transfer/commands.cmd_evaluate and "
-                   "RunDirectory.read_config parse config.yaml with bare yaml.safe_load: a "
-                   "damaged config.yaml is a traceback (YAMLError/TypeError), not one line")
 @pytest.mark.parametrize("command", ["evaluate", "resume"])
 @pytest.mark.parametrize("text", ["robot: [arm1\n", "- just\n- a list\n"])
 def test_damaged_run_config_is_one_line(command, text, cli, tmp_path):

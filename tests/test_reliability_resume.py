@@ -171,9 +171,6 @@ def test_same_seed_same_metrics_other_seed_differs(source, uninterrupted, tmp_pa
     assert not a["critic_loss"].equals(b["critic_loss"])
 
 
-@pytest.mark.xfail(strict=True, reason="rundir.save_checkpoint replaces checkpoint.safetensors "
-                   "and checkpoint.json in two steps: a kill between them pairs the new tensors "
-                   "with the old metadata (fix: metadata in the safetensors header)")
 def test_kill_between_checkpoint_files_resumes_consistently(source, uninterrupted, tmp_path,
                                                             monkeypatch):
     from rc_offline.transfer import single

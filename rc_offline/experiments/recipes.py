@@ -269,9 +269,9 @@ def variant_config(recipe: Recipe, name: str, path: Path,
                                  f"source names, got {overrides['source']!r}")
         paths = []
         for item in overrides["source"]:
-            if item in by_name:
+            if isinstance(item, str) and item in by_name:
                 paths.append(by_name[item])
-            elif item in by_name.values():
+            elif isinstance(item, str) and item in by_name.values():
                 paths.append(item)
             else:
                 raise RcOfflineError(f"{where}: field 'source': {item!r} is not one of the "

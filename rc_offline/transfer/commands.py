@@ -56,17 +56,19 @@ def cmd_transfer(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import yaml
-
+    from rc_offline.config import read_yaml
     from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
     from rc_offline.errors import RcOfflineError
+    from rc_offline.transfer.config import TransferConfig
     from rc_offline.transfer.single import load_policy
 
     config_path = args.run / "config.yaml"
     if not config_path.exists():
         raise RcOfflineError(f"{args.run}: not a run directory (no config.yaml)")
-    config = yaml.safe_load(config_path.read_text())
-    robot, task = args.robot or config["robot"], args.task or config["task"]
+    data = read_yaml(config_path)  # one line for bad YAML or a file that is not a mapping
+    config = TransferConfig.from_dict({k: v for k, v in data.items() if k != "seed"},
+                                      str(config_path))
+    robot, task = args.robot or config.robot, args.task or config.task
     agent = load_policy(args.run)
     result = evaluate(ActorPolicy(agent.act), robot, task, args.episodes)
     score = references(robot, task, args.episodes).score(result.mean_return)

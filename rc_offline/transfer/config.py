@@ -113,6 +113,9 @@ class TransferConfig:
     def validate(self) -> None:
         if not self.source and self.baseline != "target" and not self.source_online:
             raise ValueError("field 'source' is empty; name a dataset or use --baseline target")
+        if self.budget == 0 and self.baseline != "source":
+            raise ValueError("field 'budget' is 0: only --baseline source runs without target "
+                             "steps; give a target budget, e.g. --budget 1k")
 
     def resolved(self) -> dict:
         return to_mapping(self)

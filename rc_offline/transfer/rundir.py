@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 import yaml
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from rc_offline.errors import RcOfflineError
@@ -23,12 +23,37 @@ from rc_offline.errors import RcOfflineError
 PARTIAL = ".partial"
 CHECKPOINT = "checkpoint.safetensors"
 CHECKPOINT_META = "checkpoint.json"
+META_KEY = "rc_offline"  # safetensors header entry holding the checkpoint's JSON metadata
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def live_writer(run: Path) -> int:
+    """pid of a live process other than this one named by ``run/.lock``, else 0."""
+    try:
+        pid = int((Path(run) / ".lock").read_text().strip() or 0)
+    except (OSError, ValueError):
+        return 0
+    if pid <= 0 or pid == os.getpid():
+        return 0
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return 0  # a crashed writer's stale lock
+    except PermissionError:
+        pass
+    return pid
+
+
+def _refuse_live(run: Path) -> None:
+    pid = live_writer(run)
+    if pid:
+        raise RcOfflineError(f"{run}: run directory is being written by pid {pid}; wait for "
+                             "it to finish or stop it first")
 
 
 def finished_path(path: Path) -> Path:
@@ -51,6 +76,7 @@ class RunDirectory:
                     hint = ("use --resume " + str(partial)) if existing == partial else \
                         "use --overwrite or another --out"
                     raise RcOfflineError(f"{existing}: run directory exists; {hint}")
+                _refuse_live(existing)
                 shutil.rmtree(existing)
         try:
             partial.mkdir(parents=True)
@@ -69,14 +95,20 @@ class RunDirectory:
             raise RcOfflineError(f"{path}: not a run directory (no config.yaml); nothing to resume")
         if not path.name.endswith(PARTIAL):
             raise RcOfflineError(f"{path}: run already finished; nothing to resume")
-        return cls(path)
+        _refuse_live(path)
+        run = cls(path)
+        run.read_config()  # a damaged config.yaml fails here, before anything is written
+        (path / ".lock").write_text(str(os.getpid()))  # this process writes it from now on
+        return run
 
     # -- config -------------------------------------------------------------------------
     def write_config(self, config: dict) -> None:
         _atomic_write_text(self.path / "config.yaml", yaml.safe_dump(config, sort_keys=False))
 
     def read_config(self) -> dict:
-        return yaml.safe_load((self.path / "config.yaml").read_text())
+        from rc_offline.config import read_yaml
+
+        return read_yaml(self.path / "config.yaml")  # one line for bad YAML / not a mapping
 
     # -- metrics ------------------------------------------------------------------------
     @property
@@ -106,12 +138,14 @@ class RunDirectory:
 
     # -- checkpoint -----------------------------------------------------------------------
     def save_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
-        """Atomic: a crash mid-save leaves the previous checkpoint intact."""
+        """Atomic: tensors and metadata (in the safetensors header) are one file, replaced in
+        one step, so a crash mid-save leaves the previous checkpoint intact and never pairs
+        new tensors with old metadata. ``checkpoint.json`` is a readable copy of the header."""
         tmp = self.path / (CHECKPOINT + ".tmp")
-        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp))
-        _atomic_write_text(self.path / (CHECKPOINT_META + ".next"), json.dumps(meta))
+        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp),
+                  metadata={META_KEY: json.dumps(meta)})
         os.replace(tmp, self.path / CHECKPOINT)
-        os.replace(self.path / (CHECKPOINT_META + ".next"), self.path / CHECKPOINT_META)
+        _atomic_write_text(self.path / CHECKPOINT_META, json.dumps(meta))
 
     def load_checkpoint(self) -> tuple[dict[str, torch.Tensor], dict]:
         return load_checkpoint(self.path)
@@ -137,12 +171,18 @@ def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
     if not path.exists():
         raise RcOfflineError(f"{run}: no {CHECKPOINT}; is this a run directory?")
     try:
+        with safe_open(str(path), framework="pt") as f:
+            header = f.metadata() or {}
         tensors = load_file(str(path))
     except (SafetensorError, OSError, ValueError) as err:
         raise RcOfflineError(f"{path}: not a safetensors checkpoint ({err}); refusing to load it")\
             from None
     try:
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    except json.JSONDecodeError:
-        raise RcOfflineError(f"{meta_path}: not valid JSON; the checkpoint is damaged") from None
+        if META_KEY in header:  # written with the tensors, in the same atomic replace
+            meta = json.loads(header[META_KEY])
+        else:  # checkpoints from before the header held the metadata
+            meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise RcOfflineError(f"{path}: its metadata is not valid JSON; the checkpoint is "
+                             "damaged") from None
     return tensors, meta

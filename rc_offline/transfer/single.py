@@ -353,6 +353,8 @@ class TransferRun:
             out.update(self.source.online_tensors())
         out["explore.target"] = self.explorer.state_tensor()
         out["rng.torch"] = torch.get_rng_state()
+        if self.device.type == "cuda":  # SAC's and the classifiers' randn_like draw from it
+            out["rng.cuda"] = torch.cuda.get_rng_state(self.device)
         out["rng.generator"] = self.generator.get_state()
         return out
 
@@ -379,6 +381,8 @@ class TransferRun:
         if self.online is not None:  # online episodes restart; the buffer is kept
             self.source.load_online(tensors)
         torch.set_rng_state(tensors["rng.torch"])
+        if "rng.cuda" in tensors and self.device.type == "cuda":
+            torch.cuda.set_rng_state(tensors["rng.cuda"], self.device)
         self.generator.set_state(tensors["rng.generator"])
         self.updates = int(meta["updates"])
         self.target.restore(meta["target"])
@@ -517,7 +521,12 @@ def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool =
 def resume_transfer(path: Path, progress: bool = True) -> tuple[Path, dict]:
     rundir = RunDirectory.reopen(path)
     data = rundir.read_config()
-    seed = int(data.pop("seed"))
+    seed = data.pop("seed", None)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        from rc_offline.errors import RcOfflineError
+
+        raise RcOfflineError(f"{rundir.path / 'config.yaml'}: field 'seed' must be an integer, "
+                             f"got {seed!r}; the run directory is damaged")
     config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
     run = run_class(config.algorithm)(config, seed, rundir, progress)
     if (rundir.path / "checkpoint.safetensors").exists():
