@@ -40,6 +40,7 @@ from rc_offline.cards import (
 )
 from rc_offline.data.transitions import Transitions
 from rc_offline.errors import RcOfflineError
+from rc_offline.locks import pid_alive
 
 CODEBASE_VERSION = "v3.0"
 RC_META_PATH = "meta/rc_offline.json"
@@ -95,14 +96,6 @@ def default_repo_id(out_dir: Path) -> str:
 # Lock and temp dir
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def lock_path(out_dir: Path) -> Path:
@@ -139,7 +132,7 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
                 pid = int(path.read_text().strip() or 0)
             except (OSError, ValueError):
                 pid = 0
-            if pid and _pid_alive(pid):
+            if pid and pid_alive(pid):
                 raise RcOfflineError(
                     f"{out_dir}: another writer (pid {pid}) is writing this dataset; wait for "
                     f"it to finish, or delete {path} if that process is not rc-offline") from None
@@ -171,7 +164,7 @@ def _remove_stale_partials(out_dir: Path) -> None:
     """Delete ``.NAME.partial-PID`` dirs left by writers that were killed (SIGKILL)."""
     for p in out_dir.parent.glob(f".{out_dir.name}.partial-*"):
         pid = p.name.rsplit("-", 1)[-1]
-        if pid.isdigit() and not _pid_alive(int(pid)):
+        if pid.isdigit() and not pid_alive(int(pid)):
             shutil.rmtree(p, ignore_errors=True)
 
 

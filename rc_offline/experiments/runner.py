@@ -24,6 +24,7 @@ from pathlib import Path
 
 from rc_offline.errors import RcOfflineError
 from rc_offline.experiments.recipes import DatasetSpec, LoadedRecipe, RunSpec
+from rc_offline.locks import pid_alive
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.rundir import PARTIAL
 
@@ -36,14 +37,6 @@ def _stderr(line: str) -> None:
 
 
 # -- locks ------------------------------------------------------------------------------------
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _lock_pid(path: Path) -> int:
@@ -69,7 +62,7 @@ def acquire_lock(out_dir: Path) -> bool:
             pid = _lock_pid(path)
             if pid == os.getpid():
                 return True
-            if pid and _pid_alive(pid):
+            if pid and pid_alive(pid):
                 return False
             path.unlink(missing_ok=True)  # stale: its runner is gone
             continue
@@ -131,7 +124,7 @@ def plan(specs: list[RunSpec], log: Log = _stderr) -> tuple[list[Job], dict[str,
                 f"{_lock_pid(run_lock_path(out))})")
             continue
         inner_pid = _lock_pid(partial / ".lock")
-        if partial.exists() and inner_pid and inner_pid != os.getpid() and _pid_alive(inner_pid):
+        if partial.exists() and inner_pid and inner_pid != os.getpid() and pid_alive(inner_pid):
             release_lock(out)
             counts["locked"] += 1
             log(f"skip {spec.label}: {partial} is being written by pid {inner_pid}")

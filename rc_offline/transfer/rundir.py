@@ -19,6 +19,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from rc_offline.errors import RcOfflineError
+from rc_offline.locks import pid_alive
 
 PARTIAL = ".partial"
 CHECKPOINT = "checkpoint.safetensors"
@@ -38,14 +39,8 @@ def live_writer(run: Path) -> int:
         pid = int((Path(run) / ".lock").read_text().strip() or 0)
     except (OSError, ValueError):
         return 0
-    if pid <= 0 or pid == os.getpid():
-        return 0
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return 0  # a crashed writer's stale lock
-    except PermissionError:
-        pass
+    if pid <= 0 or pid == os.getpid() or not pid_alive(pid):
+        return 0  # none, ours, or a crashed writer's stale lock
     return pid
 
 
