@@ -85,7 +85,7 @@ def test_recipe_specifics():
     assert h1.recipe.sources[0].policy == "human-like" and h1.recipe.sources[0].robot == "human"
     assert (h1.configs["target"].robot, h1.configs["target"].task) == ("arm1", "euclid")
     assert (h2.configs["target"].robot, h2.configs["target"].task) == ("arm2", "manhattan")
-    assert h1.configs["h1_reward_free_low_r_algo"].target_reward_model is True
+    assert h1.configs["h1_reward_free_low_r_algo"].source_rewards is False
     assert [str(p) for _, p in h1.datasets()] == ["datasets/human-euclid-human-like"]
 
 
