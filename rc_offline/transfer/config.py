@@ -67,6 +67,10 @@ class TransferConfig:
     w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
     goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
                               True)
+    relabel_fraction: float = spec("share of source samples whose goal is relabelled (the "
+                                   "rest keep their recorded goal, and with it the BC term; "
+                                   "V3 ablation: 1.0 -> ~40, 0.5 -> 57.6)",
+                                   0.5, min=0.0, max=1.0)
     source_rewards: bool = spec("the source data's rewards are used; false = reward-free "
                                 "demonstrations: every source reward comes from the reward "
                                 "model fitted on the target budget", True)

@@ -167,7 +167,8 @@ class TransferRun:
     def _bc_weight(self) -> float:
         """BC needs fixed-dataset actions taken for the goal the learner sees: none when
         there is no source, and none when every source goal is relabelled."""
-        if self.source is None or (self.comp.task and self.config.goal_relabel):
+        if self.source is None or (self.comp.task and self.config.goal_relabel
+                                   and self.config.relabel_fraction >= 1.0):
             return 0.0
         return self.config.bc_weight
 
@@ -233,9 +234,11 @@ class TransferRun:
         bc_mask = torch.ones(n, device=self.device)
         if self.comp.task:
             if self.config.goal_relabel:
-                goals = sample_goals_torch(self.task, n, self.generator, self.device)
-                obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
-                bc_mask = torch.zeros(n, device=self.device)
+                k = round(n * self.config.relabel_fraction)  # the first k samples
+                goals = sample_goals_torch(self.task, k, self.generator, self.device)
+                obs, next_obs = obs.clone(), next_obs.clone()
+                obs[:k], next_obs[:k] = relabel_goal(obs[:k], goals), relabel_goal(next_obs[:k], goals)
+                bc_mask[:k] = 0.0
             if self.reward_model is not None:
                 r_tgt = self.reward_model.predict(obs, action, next_obs)
             else:
