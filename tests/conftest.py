@@ -111,3 +111,18 @@ def rollout_or_random(monkeypatch):
 def pytest_configure(config):
     # lerobot re-enables datasets' progress bars after loading; the env var above wins
     config.addinivalue_line("filterwarnings", "ignore:Cannot enable progress bars")
+
+
+@pytest.fixture(scope="session")
+def two_world_datasets(tmp_path_factory):
+    """Two small real datasets from different worlds (arm1/euclid, arm2/manhattan), shared by
+    the co-training and multiple-transfer tests."""
+    from rc_offline.data.lerobot_io import write_dataset
+    from rc_offline.envs.rollout import rollout_transitions
+
+    root = tmp_path_factory.mktemp("two-world-data")
+    a = write_dataset(rollout_transitions("arm1", "euclid", "random", episodes=4, seed=0),
+                      root / "arm1-euclid")
+    b = write_dataset(rollout_transitions("arm2", "manhattan", "random", episodes=4, seed=1),
+                      root / "arm2-manhattan")
+    return [str(a), str(b)]

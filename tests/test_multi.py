@@ -19,17 +19,10 @@ torch.set_num_threads(1)
 BUDGET = 40
 
 
-@pytest.fixture(scope="module")
-def datasets(tmp_path_factory):
-    from rc_offline.data.lerobot_io import write_dataset
-    from rc_offline.envs.rollout import rollout_transitions
-
-    root = tmp_path_factory.mktemp("multi-data")
-    a = write_dataset(rollout_transitions("arm1", "euclid", "random", episodes=4, seed=0),
-                      root / "arm1-euclid")
-    b = write_dataset(rollout_transitions("arm2", "manhattan", "random", episodes=4, seed=1),
-                      root / "arm2-manhattan")
-    return [str(a), str(b)]
+@pytest.fixture
+def datasets(two_world_datasets):
+    """M11 = arm1/euclid and M22 = arm2/manhattan, 4 random episodes each."""
+    return two_world_datasets
 
 
 def config(sources, **kw) -> TransferConfig:
