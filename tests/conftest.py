@@ -114,9 +114,9 @@ def pytest_configure(config):
 
 
 @pytest.fixture(scope="session")
-def two_world_datasets(tmp_path_factory):
-    """Two small real datasets from different worlds (arm1/euclid, arm2/manhattan), shared by
-    the co-training and multiple-transfer tests."""
+def datasets(tmp_path_factory):
+    """Two small real datasets from different worlds, M11 = arm1/euclid and M22 =
+    arm2/manhattan (4 random episodes each), shared by the Algorithm 2 and 3 tests."""
     from rc_offline.data.lerobot_io import write_dataset
     from rc_offline.envs.rollout import rollout_transitions
 

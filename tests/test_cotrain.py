@@ -20,12 +20,6 @@ torch.set_num_threads(1)
 BUDGET = 40
 
 
-@pytest.fixture
-def datasets(two_world_datasets):
-    """M11 = arm1/euclid and M22 = arm2/manhattan, 4 random episodes each."""
-    return two_world_datasets
-
-
 def config(sources, **kw) -> TransferConfig:
     base = dict(algorithm="cotrain", source=list(sources), robot="arm2", task="manhattan",
                 budget=BUDGET, updates=60, batch_size=32, start_updates=0, eval_every=30,
