@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats
@@ -400,7 +399,7 @@ class TransferRun:
         latest: dict[str, float] = {}
         last_time, last_updates = time.perf_counter(), self.updates
         if self.updates == 0:
-            self._log({"updates": 0, **self._empty_train_metrics(), **self.evaluate()},
+            self._log({"updates": 0, **self.evaluate()},
                       last_time, last_updates)
         # latest value of every training metric (some are not computed on every update)
         metrics: dict[str, torch.Tensor] = {}
@@ -428,9 +427,6 @@ class TransferRun:
                 "policy": "online-sac (current transfer policy)", "seed": self.seed,
                 "rc_offline_version": __version__}
         self.online.write_dataset(self.rundir.path / "source_rollouts", meta)
-
-    def _empty_train_metrics(self) -> dict:
-        return {}
 
     def _log(self, row: dict, since: float, since_updates: int) -> dict:
         elapsed = time.perf_counter() - since
@@ -553,5 +549,3 @@ def load_policy(run: Path, device: str = "cpu") -> SAC:
     agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
     return agent
 
-
-__all__ = ["TransferRun", "run_transfer", "resume_transfer", "load_policy", "np"]
