@@ -548,4 +548,3 @@ def load_policy(run: Path, device: str = "cpu") -> SAC:
     agent = SAC(hp.get("obs_dim", OBS_DIM), hp.get("act_dim", ACTION_DIM), config, device=device)
     agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
     return agent
-
