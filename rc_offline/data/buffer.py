@@ -25,6 +25,7 @@ from rc_offline.data.lerobot_io import (
     OBSERVATION_NAMES,
     RC_META_PATH,
     dataset_features,
+    read_rc_metadata,
 )
 from rc_offline.errors import RcOfflineError
 
@@ -292,14 +293,7 @@ def _column_array(path: Path, name: str, col, feature: dict) -> np.ndarray:
 
 def _source(root: Path, info: dict, n: int) -> DatasetSource:
     meta_path = root / RC_META_PATH
-    try:
-        meta = json.loads(meta_path.read_text())
-    except FileNotFoundError:
-        raise RcOfflineError(f"{meta_path}: missing, so the robot and task cards are unknown; "
-                             "write datasets with rc-offline collect/import") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise RcOfflineError(f"{meta_path}: unreadable ({err.__class__.__name__}); re-collect "
-                             "the dataset") from None
+    meta = read_rc_metadata(root)
     try:
         robot = robot_from_dict(meta["robot"], f"{meta_path}: robot")
         task = task_from_dict(meta["task"], f"{meta_path}: task")

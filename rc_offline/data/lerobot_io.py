@@ -291,8 +291,8 @@ def read_rc_metadata(root: Path) -> dict:
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
-        raise RcOfflineError(f"{path}: missing; not an rc-offline dataset (write it with "
-                             "rc-offline collect or import)") from None
+        raise RcOfflineError(f"{path}: missing, so the robot and task cards are unknown; write "
+                             "datasets with rc-offline collect or import") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise RcOfflineError(f"{path}: unreadable ({err.__class__.__name__}); rewrite the "
                              "dataset") from None
