@@ -163,3 +163,31 @@ def test_truncation_bootstraps_termination_does_not():
                                torch.full((64,), done)))
         q = agent.critic(obs[:1], torch.zeros(1, 1)).mean().item()
         assert q == pytest.approx(expected, abs=0.15), (done, q)
+
+
+def test_observation_stats_standardise_inputs_and_survive_checkpoints(tmp_path):
+    torch.manual_seed(0)
+    scaled = SAC(6, 2, SMALL)
+    plain = SAC.from_hparams(scaled.hparams())
+    plain.load_state_dict(scaled.state_dict())  # same weights, identity scaling
+    mean, std = torch.linspace(-1, 1, 6), torch.linspace(0.01, 5, 6)
+    scaled.set_observation_stats(mean, std)
+    obs = torch.randn(16, 6) * std + mean
+    a_scaled = scaled.act(obs.numpy(), deterministic=True)
+    assert np.allclose(a_scaled, plain.act(((obs - mean) / std).numpy(), deterministic=True),
+                       atol=1e-6)
+    assert not np.allclose(a_scaled, plain.act(obs.numpy(), deterministic=True), atol=1e-3)
+    q_in = (obs - mean) / std
+    act = torch.zeros(16, 2)
+    assert torch.allclose(scaled.critic(obs, act), plain.critic(q_in, act), atol=1e-5)
+    assert torch.allclose(scaled.critic_target(obs, act), plain.critic_target(q_in, act),
+                          atol=1e-5)
+    save_file(scaled.state_dict(), tmp_path / "sac.safetensors")
+    clone = SAC.from_hparams(scaled.hparams())
+    clone.load_state_dict(load_file(tmp_path / "sac.safetensors"))
+    assert np.array_equal(clone.act(obs.numpy(), deterministic=True), a_scaled)
+    # a checkpoint from before observation scaling loads as identity scaling
+    old = {k: v for k, v in plain.state_dict().items() if ".scaler." not in k}
+    clone.load_state_dict(old)
+    assert np.array_equal(clone.act(obs.numpy(), deterministic=True),
+                          plain.act(obs.numpy(), deterministic=True))

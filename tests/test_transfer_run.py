@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -122,3 +123,28 @@ def test_compensation_exploration_adapts_theta(tmp_path, make_dataset):
     explore = summary["exploration"]
     assert explore["theta"] == pytest.approx(theta.iloc[-1])
     assert explore["increases"] + explore["decreases"] == len(theta) - 1
+
+
+def test_observation_scaling_uses_source_statistics_with_relabelled_goals(tmp_path,
+                                                                         make_dataset):
+    from rc_offline.envs.tasks import sample_goals
+    from rc_offline.transfer.rundir import RunDirectory
+
+    source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan", **TINY)
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    mean, std = run.observation_stats
+    assert torch.equal(run.agent.actor.scaler.mean, mean)
+    assert torch.allclose(run.agent.critic.scaler.inv_std, 1.0 / std.clamp_min(1e-3))
+    # joint velocities (cols 6, 7) spread far wider than the fingertip-goal offset (8, 9)
+    assert std[6:8].min() > 10 * std[8:].max()
+    # half the goals are relabelled into manhattan's region (x < 0), half stay euclid's (x > 0)
+    recorded_x = float(run.source.obs[:, 4].mean())
+    manhattan_x = float(sample_goals(run.task, 2000, np.random.default_rng(0))[:, 0].mean())
+    assert recorded_x > 0 > manhattan_x
+    assert float(mean[4]) == pytest.approx((recorded_x + manhattan_x) / 2, abs=0.02)
+    plain = TransferRun(TransferConfig(source=[str(source)], robot="arm1", task="manhattan",
+                                       obs_normalization=False, **TINY), 0,
+                        RunDirectory.create(tmp_path / "p"), progress=False)
+    assert plain.observation_stats is None
+    assert torch.equal(plain.agent.actor.scaler.inv_std, torch.ones(10))

@@ -10,6 +10,10 @@ Pieces beyond textbook SAC, each off by default so plain SAC is recovered exactl
   compensation-driven exploration (SPEC §3): alpha(s, a) = alpha * (1 + theta |dr| / scale).
 - ``SACConfig.bc_weight`` with ``Batch.bc_mask``: a TD3+BC-style behaviour-cloning term for
   learning from a fixed dataset (SPEC §4).
+- :meth:`SAC.set_observation_stats`: observations standardised inside actor and critics with
+  fixed statistics (TD3+BC does the same). Reacher's joint velocities spread ~50x wider than
+  the fingertip-goal offset the reward depends on; unscaled, the offset barely moves the
+  first layer. Identity until set.
 
 Speed: the twin critics are one module with stacked weights (one batched matmul per layer
 for both heads), the actor's pass through the critic uses detached critic weights (no critic
@@ -114,15 +118,33 @@ class EnsembleMLP(nn.Module):
         return h
 
 
+class ObservationScaler(nn.Module):
+    """(obs - mean) / std with fixed buffers (saved in checkpoints, never trained)."""
+
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(obs_dim))
+        self.register_buffer("inv_std", torch.ones(obs_dim))
+
+    def set(self, mean: Tensor, std: Tensor) -> None:
+        with torch.no_grad():
+            self.mean.copy_(mean)
+            self.inv_std.copy_(1.0 / std)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return (obs - self.mean) * self.inv_std
+
+
 class TwinCritic(nn.Module):
     """Q1 and Q2 in one stacked network: (obs, action) -> (2, B)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
         super().__init__()
+        self.scaler = ObservationScaler(obs_dim)
         self.net = EnsembleMLP(obs_dim + act_dim, hidden, 1, members=2)
 
     def forward(self, obs: Tensor, action: Tensor, params: list[Tensor] | None = None) -> Tensor:
-        return self.net(torch.cat([obs, action], -1), params).squeeze(-1).float()
+        return self.net(torch.cat([self.scaler(obs), action], -1), params).squeeze(-1).float()
 
 
 class TanhGaussianActor(nn.Module):
@@ -130,6 +152,7 @@ class TanhGaussianActor(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
         super().__init__()
+        self.scaler = ObservationScaler(obs_dim)
         layers, width = [], obs_dim
         for h in hidden:
             layers += [nn.Linear(width, h), nn.ReLU(inplace=True)]
@@ -139,7 +162,7 @@ class TanhGaussianActor(nn.Module):
 
     def forward(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Reparameterised sample: (action, log pi(action|obs), deterministic action)."""
-        mu, log_std = self.head(self.trunk(obs)).float().chunk(2, -1)
+        mu, log_std = self.head(self.trunk(self.scaler(obs))).float().chunk(2, -1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         eps = torch.randn_like(mu)
         u = mu + log_std.exp() * eps
@@ -150,7 +173,7 @@ class TanhGaussianActor(nn.Module):
         return torch.tanh(u), log_prob, torch.tanh(mu)
 
     def mean_action(self, obs: Tensor) -> Tensor:
-        mu, _ = self.head(self.trunk(obs)).float().chunk(2, -1)
+        mu, _ = self.head(self.trunk(self.scaler(obs))).float().chunk(2, -1)
         return torch.tanh(mu)
 
 
@@ -200,6 +223,13 @@ class SAC:
         if not self.config.bf16_matmul:
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=torch.bfloat16)
+
+    def set_observation_stats(self, mean: Tensor, std: Tensor, min_std: float = 1e-3) -> None:
+        """Standardise observations seen by actor and critics (std floored at ``min_std``)."""
+        mean = torch.as_tensor(mean, dtype=torch.float32, device=self.device)
+        std = torch.as_tensor(std, dtype=torch.float32, device=self.device).clamp_min(min_std)
+        for module in (self.actor, self.critic, self.critic_target):
+            module.scaler.set(mean, std)
 
     @property
     def alpha(self) -> Tensor:
@@ -314,6 +344,9 @@ class SAC:
         for prefix, module in (("actor", self.actor), ("critic", self.critic),
                                ("critic_target", self.critic_target)):
             sub = {k[len(prefix) + 1:]: v for k, v in state.items() if k.startswith(prefix + ".")}
+            # checkpoints written before observation scaling have none: identity
+            sub.setdefault("scaler.mean", torch.zeros(self.obs_dim))
+            sub.setdefault("scaler.inv_std", torch.ones(self.obs_dim))
             module.load_state_dict(sub)
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])

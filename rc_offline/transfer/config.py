@@ -55,7 +55,7 @@ class TransferConfig:
     robot: str = spec("target robot card", "arm2")
     task: str = spec("target task card", "manhattan")
     budget: int = spec("target environment steps the learner may take", 1000, min=0)
-    updates: int = spec("SAC gradient updates", 10_000, min=1)
+    updates: int = spec("SAC gradient updates", 5_000, min=1)
     batch_size: int = spec("transitions per SAC update", 256, min=2)
     target_fraction: float = spec("share of each batch drawn from target transitions (once "
                                   "there are any)", 0.25, min=0.0, max=1.0)
@@ -97,6 +97,10 @@ class TransferConfig:
                             "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
                             "offline ablation on arm1/euclid: 0 -> 63.5, 0.4 -> 65.7, "
                             "2.5 -> 71.9", 2.5, min=0.0)
+    obs_normalization: bool = spec("standardise observations inside actor and critics with "
+                                   "the mean and std of the source samples trained on (TD3+BC "
+                                   "does the same); the target baseline, with no source, "
+                                   "stays plain SAC", True)
     explore_theta: float = spec("compensation-driven exploration theta (0 = plain SAC)", 0.0,
                                 min=0.0)
     beta: float = spec("Alg. 2: weight of a direction's own delta_r_dynamics when mixed with "

@@ -170,6 +170,7 @@ class CoTrainRun(TransferRun):
         self.n_prior = n_prior
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight)
         self.source_agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+        self.scale_observations(self.source_agent)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
         if self.classifiers is not None:
             self.classifiers = CoTrainedDynamics(self.classifiers, self._make_classifiers(),

@@ -190,7 +190,9 @@ class MultiTransferRun(TransferRun):
                              ThetaController(config.explore_theta), target)
 
         def new_agent() -> SAC:
-            return SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+            agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+            self.scale_observations(agent)
+            return agent
 
         self.worlds: dict[str, GridWorld] = {
             "M11": cell("M11", r1, t1, new_agent(), d11),

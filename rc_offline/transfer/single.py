@@ -133,6 +133,8 @@ class TransferRun:
         self.agent = SAC(OBS_DIM, ACTION_DIM, SACConfig(batch_size=config.batch_size,
                                                         bc_weight=self._bc_weight()),
                          device=self.device)
+        self.observation_stats = self._observation_stats()
+        self.scale_observations(self.agent)
         self.classifiers = self._make_classifiers() if self.comp.dynamics else None
         self.reward_model = self._make_reward_model() if self.comp.task and (
             config.target_reward_model or not config.source_rewards) else None
@@ -170,6 +172,34 @@ class TransferRun:
                                    and self.config.relabel_fraction >= 1.0):
             return 0.0
         return self.config.bc_weight
+
+    def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Mean and std of the source observations the learner trains on (goals relabelled
+        in the same share as in training); None without a source or with scaling off."""
+        if self.source is None or not self.config.obs_normalization:
+            return None
+        n = min(len(self.source), 20_000)
+        idx = self.source.indices(n, self.generator)
+        obs = self.source.obs[idx]
+        if self.comp.task and self.config.goal_relabel:
+            obs = self._relabel(obs.clone(), None, round(n * self.config.relabel_fraction))[0]
+        return obs.mean(0), obs.std(0)
+
+    def scale_observations(self, agent: SAC) -> None:
+        """Give ``agent`` the run's observation statistics (identity when there are none)."""
+        if self.observation_stats is not None:
+            agent.set_observation_stats(*self.observation_stats)
+
+    def _relabel(self, obs: torch.Tensor, next_obs: torch.Tensor | None,
+                 k: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Relabel the first ``k`` rows of ``obs`` (and ``next_obs``) in place with fresh
+        target-task goals, the same goal for a transition's two observations."""
+        if k:
+            goals = sample_goals_torch(self.task, k, self.generator, self.device)
+            obs[:k] = relabel_goal(obs[:k], goals)
+            if next_obs is not None:
+                next_obs[:k] = relabel_goal(next_obs[:k], goals)
+        return obs, next_obs
 
     def _make_classifiers(self):
         from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
@@ -234,9 +264,7 @@ class TransferRun:
         if self.comp.task:
             if self.config.goal_relabel:
                 k = round(n * self.config.relabel_fraction)  # the first k samples
-                goals = sample_goals_torch(self.task, k, self.generator, self.device)
-                obs, next_obs = obs.clone(), next_obs.clone()
-                obs[:k], next_obs[:k] = relabel_goal(obs[:k], goals), relabel_goal(next_obs[:k], goals)
+                obs, next_obs = self._relabel(obs.clone(), next_obs.clone(), k)
                 bc_mask[:k] = 0.0
             if self.reward_model is not None:
                 r_tgt = self.reward_model.predict(obs, action, next_obs)
