@@ -58,7 +58,9 @@ class TransferConfig:
     updates: int = spec("SAC gradient updates", 5_000, min=1)
     batch_size: int = spec("transitions per SAC update", 256, min=2)
     target_fraction: float = spec("share of each batch drawn from target transitions (once "
-                                  "there are any)", 0.25, min=0.0, max=1.0)
+                                  "there are any; 0 = DARC, target data only trains the "
+                                  "classifiers). V1, seed 0: 0 -> 91.4, 0.1 -> 91.2, "
+                                  "0.25 -> 86.5", 0.1, min=0.0, max=1.0)
     start_updates: int = spec("updates on source data before the first target step", 1000,
                               min=0)
     dynamics_compensation: bool = spec("add delta_r_dynamics (DARC classifiers)", True)
