@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 import rc_offline.envs  # noqa: F401  (registers rc_offline/Reacher-v0)
 from rc_offline.cards import list_cards, load_robot, load_task
 from rc_offline.config import read_yaml
-from rc_offline.envs.mjcf import build_model, capsule_volume, sphere_volume
+from rc_offline.envs.mjcf import build_model, can_collide, capsule_volume, sphere_volume
 from rc_offline.envs.tasks import relabel_goal, task_reward
 from rc_offline.envs.world import BatchedWorlds, ReacherWorld
 from rc_offline.errors import RcOfflineError
@@ -52,9 +52,11 @@ def test_reacher_v5_card_reproduces_gymnasium():
             assert abs(r1 - r2) < 1e-6
 
 
-def test_batched_equals_sequential():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batched_equals_sequential(threads):
     n, rng = 5, np.random.default_rng(1)
-    batched = BatchedWorlds("arm2", "manhattan", n)
+    batched = BatchedWorlds("arm2", "manhattan", n, threads=threads)
+    assert len(batched._slices) == threads
     seeds = [11, 12, 13, 14, 15]
     ob = batched.reset(seeds)
     singles = [ReacherWorld("arm2", "manhattan") for _ in range(n)]
@@ -67,6 +69,7 @@ def test_batched_equals_sequential():
         np.testing.assert_array_equal(ob, np.stack([s[0] for s in steps]))
         np.testing.assert_array_equal(rb, np.array([s[1] for s in steps]))
         assert tb.all() == (t == 49) == steps[0][3]
+    batched.close()
 
 
 def test_same_seed_same_trajectory_and_different_seed_differs():
@@ -188,3 +191,14 @@ def test_model_compiles_for_every_robot():
         model = build_model(load_robot(robot))
         assert model.nq == 4 and model.nu == 2
         assert mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_QPOS) == 4
+
+
+def test_collision_detection_is_off_only_when_nothing_can_collide():
+    for name in ("reacher-v5", "arm1", "arm2", "human"):
+        model = build_model(load_robot(name))
+        assert not can_collide(model), name
+        assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT, name
+    touching = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom size='.1'/><body><freejoint/><geom size='.1'/></body>"
+        "</worldbody></mujoco>")
+    assert can_collide(touching)

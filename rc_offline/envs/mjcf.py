@@ -68,8 +68,18 @@ def robot_mjcf(robot: RobotCard) -> str:
 
 
 def build_model(robot: RobotCard) -> mujoco.MjModel:
-    """Compile the MJCF of ``robot``."""
-    return mujoco.MjModel.from_xml_string(robot_mjcf(robot))
+    """Compile the MJCF of ``robot``; collision detection is switched off when no pair of
+    geoms can ever collide (true of every Reacher card), which changes no result."""
+    model = mujoco.MjModel.from_xml_string(robot_mjcf(robot))
+    if not can_collide(model):
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    return model
+
+
+def can_collide(model: mujoco.MjModel) -> bool:
+    """Whether MuJoCo's contype/conaffinity filter lets any two geoms collide."""
+    contype, conaffinity = model.geom_contype, model.geom_conaffinity
+    return bool(((contype[:, None] & conaffinity[None, :]) != 0).any())
 
 
 def capsule_volume(radius: float, length: float) -> float:

@@ -97,8 +97,8 @@ class TransferConfig:
                                "dominates)", 1.0, min=0.0, strict_min=True)
     bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples whose "
                             "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
-                            "offline ablation on arm1/euclid: 0 -> 63.5, 0.4 -> 65.7, "
-                            "2.5 -> 71.9", 2.5, min=0.0)
+                            "offline ablation on arm1/euclid, 5000 updates: 0 -> 80.6, "
+                            "2.5 -> 98.2 (before observation scaling: 63.5 and 71.9)", 2.5, min=0.0)
     obs_normalization: bool = spec("standardise observations inside actor and critics with "
                                    "the mean and std of the source samples trained on (TD3+BC "
                                    "does the same); the target baseline, with no source, "
