@@ -191,3 +191,17 @@ def test_observation_stats_standardise_inputs_and_survive_checkpoints(tmp_path):
     clone.load_state_dict(old)
     assert np.array_equal(clone.act(obs.numpy(), deterministic=True),
                           plain.act(obs.numpy(), deterministic=True))
+
+
+def test_advantage_weighted_bc_clones_the_actions_that_beat_the_policy():
+    from rc_offline.agents.sac import advantage_weighted
+
+    error = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    mask = torch.tensor([1.0, 1.0, 0.0, 1.0])
+    # equal advantages: the plain mean over the masked samples
+    assert advantage_weighted(error, torch.zeros(4), mask).item() == pytest.approx(7.0 / 3.0)
+    # a sharp temperature picks the masked sample with the largest advantage
+    logits = torch.tensor([0.0, 50.0, 100.0, -50.0])
+    assert advantage_weighted(error, logits, mask).item() == pytest.approx(2.0)
+    # nothing masked: no term (and no NaN)
+    assert advantage_weighted(error, logits, torch.zeros(4)).item() == 0.0

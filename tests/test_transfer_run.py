@@ -148,3 +148,29 @@ def test_observation_scaling_uses_source_statistics_with_relabelled_goals(tmp_pa
                         RunDirectory.create(tmp_path / "p"), progress=False)
     assert plain.observation_stats is None
     assert torch.equal(plain.agent.actor.scaler.inv_std, torch.ones(10))
+
+
+def test_behaviour_terms_apply_to_the_fixed_dataset_only(tmp_path, make_dataset):
+    from rc_offline.transfer.rundir import RunDirectory
+
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan",
+                            source_online=True, source_envs=2, relabel_fraction=0.5,
+                            awbc_beta=0.05, **TINY)
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    assert run.agent.config.awbc_beta == 0.05 and run.agent.config.bc_weight > 0
+    fixed = run.source.fixed_size
+    online = {k: getattr(run.source, k)[:fixed].clone() for k in
+              ("obs", "action", "reward", "next_obs", "done")}
+    run.source.reserve(fixed)
+    run.source.append(**online)  # as many "online" rows as fixed ones
+    torch.manual_seed(0)
+    run.generator.manual_seed(0)
+    batch, _ = run._source_batch(400)
+    run.generator.manual_seed(0)
+    idx = run.source.indices(400, run.generator)
+    is_fixed = (idx < fixed).float()
+    assert 0 < is_fixed.sum() < 400
+    relabelled = torch.arange(400) < 200
+    assert torch.equal(batch["bc_mask"], is_fixed * (~relabelled).float())
+    assert torch.equal(batch["awbc_mask"], is_fixed * relabelled.float())

@@ -64,6 +64,11 @@ class SACConfig:
     bc_weight: float = spec("weight of the behaviour-cloning term ||pi_mean(s) - a||^2 on "
                             "fixed-dataset samples (TD3+BC style; Q is then normalised by "
                             "mean |Q|); 0 disables it", 0.0, min=0.0)
+    awbc_beta: float = spec("temperature of the advantage-weighted BC term on Batch.awbc_mask "
+                            "samples (fixed-dataset actions not taken for the goal the learner "
+                            "sees): weights exp(A / (beta mean|Q|)), self-normalised over the "
+                            "batch, A = min Q(s, a) - min Q(s, pi(s)); 0 disables it", 0.0,
+                            min=0.0)
     bf16_matmul: bool = spec("run network matmuls in bfloat16 autocast (fp32 weights, losses "
                              "and optimiser); faster on CPUs with AMX/AVX512-BF16 and on GPUs, "
                              "not bit-identical to fp32", False)
@@ -85,6 +90,7 @@ class Batch(NamedTuple):
     done: Tensor  # (B,) 1.0 where the MDP terminated; truncation is NOT termination (bootstrap)
     bc_mask: Tensor | None = None  # (B,) 1.0 on fixed-dataset samples the BC term applies to
     alpha_scale: Tensor | None = None  # (B,) per-sample multiplier of alpha; None = plain SAC
+    awbc_mask: Tensor | None = None  # (B,) 1.0 where advantage-weighted BC applies
 
 
 class EnsembleMLP(nn.Module):
@@ -175,6 +181,14 @@ class TanhGaussianActor(nn.Module):
     def mean_action(self, obs: Tensor) -> Tensor:
         mu, _ = self.head(self.trunk(self.scaler(obs))).float().chunk(2, -1)
         return torch.tanh(mu)
+
+
+def advantage_weighted(error: Tensor, logits: Tensor, mask: Tensor) -> Tensor:
+    """sum_i w_i e_i / sum_i w_i over masked samples, w = exp(logits) (AWR/AWAC-style): the
+    dataset actions that beat the policy's own are the ones cloned."""
+    logits = logits.masked_fill(mask <= 0, float("-inf"))
+    weights = torch.softmax(logits, 0).nan_to_num(0.0)  # no masked sample: all-NaN -> 0
+    return (weights * error).sum()
 
 
 def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
@@ -275,8 +289,13 @@ class SAC:
             bc_loss = (bc_err * batch.bc_mask).sum() / batch.bc_mask.sum().clamp_min(1.0)
         if cfg.bc_weight > 0.0:
             # TD3+BC: Q is scaled to O(1) so bc_weight means the same whatever the reward scale
-            q_term = q_pi / q_pi.abs().mean().detach().clamp_min(1e-6)
+            q_scale = q_pi.abs().mean().detach().clamp_min(1e-6)
+            q_term = q_pi / q_scale
             actor_loss = (alpha_s * log_prob - q_term).mean() + cfg.bc_weight * bc_loss
+            if cfg.awbc_beta > 0.0 and batch.awbc_mask is not None:
+                advantage = (q.detach().min(0).values - q_pi.detach()) / q_scale
+                actor_loss = actor_loss + cfg.bc_weight * advantage_weighted(
+                    bc_err, advantage / cfg.awbc_beta, batch.awbc_mask)
         else:
             actor_loss = (alpha_s * log_prob - q_pi).mean()
         self.actor_optim.zero_grad(set_to_none=True)

@@ -99,6 +99,9 @@ class TransferConfig:
                             "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
                             "offline ablation on arm1/euclid, 5000 updates: 0 -> 80.6, "
                             "2.5 -> 98.2 (before observation scaling: 63.5 and 71.9)", 2.5, min=0.0)
+    awbc_beta: float = spec("advantage-weighted BC on source samples with relabelled goals: "
+                            "temperature in units of mean |Q| (0 = off: those samples get "
+                            "no behaviour term)", 0.0, min=0.0)
     obs_normalization: bool = spec("standardise observations inside actor and critics with "
                                    "the mean and std of the source samples trained on (TD3+BC "
                                    "does the same); the target baseline, with no source, "

@@ -130,9 +130,7 @@ class TransferRun:
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer(max(budget, 1), self.device)
-        self.agent = SAC(OBS_DIM, ACTION_DIM, SACConfig(batch_size=config.batch_size,
-                                                        bc_weight=self._bc_weight()),
-                         device=self.device)
+        self.agent = SAC(OBS_DIM, ACTION_DIM, self.sac_config(), device=self.device)
         self.observation_stats = self._observation_stats()
         self.scale_observations(self.agent)
         self.classifiers = self._make_classifiers() if self.comp.dynamics else None
@@ -165,13 +163,17 @@ class TransferRun:
         """The source buffer (Algorithms 2 and 3 override this: they load one world each)."""
         return load_sources(self.config, self.device)
 
-    def _bc_weight(self) -> float:
-        """BC needs fixed-dataset actions taken for the goal the learner sees: none when
-        there is no source, and none when every source goal is relabelled."""
-        if self.source is None or (self.comp.task and self.config.goal_relabel
-                                   and self.config.relabel_fraction >= 1.0):
-            return 0.0
-        return self.config.bc_weight
+    def sac_config(self) -> SACConfig:
+        """The learner's settings: BC on the recorded goals, advantage-weighted BC on the
+        relabelled ones (their actions were taken for another goal)."""
+        cfg = self.config
+        relabels = self.source is not None and self.comp.task and cfg.goal_relabel
+        bc_weight = cfg.bc_weight
+        if self.source is None or (relabels and cfg.relabel_fraction >= 1.0
+                                   and cfg.awbc_beta == 0.0):
+            bc_weight = 0.0
+        return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
+                         awbc_beta=cfg.awbc_beta if relabels else 0.0)
 
     def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Mean and std of the source observations the learner trains on (goals relabelled
@@ -259,8 +261,10 @@ class TransferRun:
         if not self.config.source_rewards:  # reward-free demonstrations: r_src unknown (0)
             reward = torch.zeros_like(reward)
         stats: dict[str, torch.Tensor] = {}
-        # behaviour cloning only where the recorded action was taken for the goal seen
-        bc_mask = torch.ones(n, device=self.device)
+        # behaviour terms only on the fixed dataset (online rollouts are the policy's own
+        # exploratory actions), BC where the recorded action was taken for the goal seen
+        fixed = (idx < src.fixed_size).float()
+        bc_mask = fixed.clone()
         if self.comp.task:
             if self.config.goal_relabel:
                 k = round(n * self.config.relabel_fraction)  # the first k samples
@@ -284,7 +288,7 @@ class TransferRun:
             if self.config.delta_r_clip:
                 stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
         batch = {"obs": obs, "action": action, "reward": reward, "next_obs": next_obs,
-                 "done": done, "bc_mask": bc_mask}
+                 "done": done, "bc_mask": bc_mask, "awbc_mask": fixed - bc_mask}
         if self.explorer.active and delta_dyn is not None:
             batch["delta"] = delta_dyn
         return batch, stats
@@ -294,7 +298,8 @@ class TransferRun:
         idx = tb.indices(n, self.generator)
         return {"obs": tb.obs[idx], "action": tb.action[idx], "reward": tb.reward[idx],
                 "next_obs": tb.next_obs[idx], "done": tb.done[idx],
-                "bc_mask": torch.zeros(n, device=self.device)}
+                "bc_mask": torch.zeros(n, device=self.device),
+                "awbc_mask": torch.zeros(n, device=self.device)}
 
     def _batch(self) -> tuple[Batch, dict[str, torch.Tensor]]:
         cfg, size = self.config, self.config.batch_size
@@ -308,7 +313,7 @@ class TransferRun:
                 parts.append(src)
             if n_tgt:
                 parts.append(self._target_batch(n_tgt))
-        keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask")
+        keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask", "awbc_mask")
         cat = {k: torch.cat([p[k] for p in parts]) for k in keys}
         if cfg.reward_scale != 1.0:
             cat["reward"] = cat["reward"] * cfg.reward_scale
