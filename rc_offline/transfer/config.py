@@ -55,7 +55,7 @@ class TransferConfig:
     robot: str = spec("target robot card", "arm2")
     task: str = spec("target task card", "manhattan")
     budget: int = spec("target environment steps the learner may take", 1000, min=0)
-    updates: int = spec("SAC gradient updates", 5_000, min=1)
+    updates: int = spec("SAC gradient updates", 10_000, min=1)
     batch_size: int = spec("transitions per SAC update", 256, min=2)
     target_fraction: float = spec("share of each batch drawn from target transitions (once "
                                   "there are any; 0 = DARC, target data only trains the "
