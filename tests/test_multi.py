@@ -75,7 +75,7 @@ def test_grid_and_shared_compensation(datasets, tmp_path):
 
 
 def test_batch_composition_follows_alpha(datasets, tmp_path):
-    run = new_run(config(datasets), tmp_path)
+    run = new_run(config(datasets, target_fraction=0.25), tmp_path)
     run.mix_alpha = 0.25  # config.mix_alpha once TransferConfig has the field
     for _ in range(10):
         run.step()
