@@ -135,7 +135,7 @@ def test_observation_scaling_uses_source_statistics_with_relabelled_goals(tmp_pa
     run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
     mean, std = run.observation_stats
     assert torch.equal(run.agent.actor.scaler.mean, mean)
-    assert torch.allclose(run.agent.critic.scaler.inv_std, 1.0 / std.clamp_min(1e-3))
+    assert torch.allclose(run.agent.critic.scaler.inv_std, 1.0 / std.clamp_min(1e-2))
     # joint velocities (cols 6, 7) spread far wider than the fingertip-goal offset (8, 9)
     assert std[6:8].min() > 10 * std[8:].max()
     # half the goals are relabelled into manhattan's region (x < 0), half stay euclid's (x > 0)

@@ -238,8 +238,9 @@ class SAC:
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
-    def set_observation_stats(self, mean: Tensor, std: Tensor, min_std: float = 1e-3) -> None:
-        """Standardise observations seen by actor and critics (std floored at ``min_std``)."""
+    def set_observation_stats(self, mean: Tensor, std: Tensor, min_std: float = 1e-2) -> None:
+        """Standardise observations seen by actor and critics; std is floored at ``min_std``
+        (1 cm or 0.01 rad) so a feature constant in the data cannot blow up elsewhere."""
         mean = torch.as_tensor(mean, dtype=torch.float32, device=self.device)
         std = torch.as_tensor(std, dtype=torch.float32, device=self.device).clamp_min(min_std)
         for module in (self.actor, self.critic, self.critic_target):

@@ -185,7 +185,7 @@ class TransferRun:
         obs = self.source.obs[idx]
         if self.comp.task and self.config.goal_relabel:
             obs = self._relabel(obs.clone(), None, round(n * self.config.relabel_fraction))[0]
-        return obs.mean(0), obs.std(0)
+        return obs.mean(0), obs.std(0, unbiased=False)
 
     def scale_observations(self, agent: SAC) -> None:
         """Give ``agent`` the run's observation statistics (identity when there are none)."""
