@@ -66,10 +66,9 @@ def main() -> None:
     gym_env = gym.make("Reacher-v5")
     ours = ReacherWorld("reacher-v5", "reacher-v5")
     batched = BatchedWorlds("reacher-v5", "reacher-v5", args.n)
-    threaded = BatchedWorlds("reacher-v5", "reacher-v5", args.n, threads=2)
     results: dict[str, list[float]] = {k: [] for k in (
         "gymnasium Reacher-v5 (gym.make)", "rc-offline ReacherWorld",
-        f"rc-offline BatchedWorlds N={args.n}", f"rc-offline BatchedWorlds N={args.n}, 2 threads",
+        f"rc-offline BatchedWorlds N={args.n}",
         f"physics floor: mujoco.rollout N={args.n}, 1 thread",
         f"physics floor: mujoco.rollout N={args.n}, 2 threads")}
     names = list(results)
@@ -77,10 +76,8 @@ def main() -> None:
         results[names[0]].append(steps_per_s_single(gym_env, single_actions))
         results[names[1]].append(steps_per_s_single(ours, single_actions))
         results[names[2]].append(steps_per_s_batched(batched, batched_actions))
-        results[names[3]].append(steps_per_s_batched(threaded, batched_actions))
-        results[names[4]].append(physics_floor(batched, batched_actions, 1))
-        results[names[5]].append(physics_floor(batched, batched_actions, 2))
-    threaded.close()
+        results[names[3]].append(physics_floor(batched, batched_actions, 1))
+        results[names[4]].append(physics_floor(batched, batched_actions, 2))
     base = statistics.median(results[names[0]])
     print(f"| stepper | steps/s (median of {args.rounds}) | ratio to Gymnasium |")
     print("|---|---:|---:|")

@@ -52,11 +52,9 @@ def test_reacher_v5_card_reproduces_gymnasium():
             assert abs(r1 - r2) < 1e-6
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_batched_equals_sequential(threads):
+def test_batched_equals_sequential():
     n, rng = 5, np.random.default_rng(1)
-    batched = BatchedWorlds("arm2", "manhattan", n, threads=threads)
-    assert len(batched._slices) == threads
+    batched = BatchedWorlds("arm2", "manhattan", n)
     seeds = [11, 12, 13, 14, 15]
     ob = batched.reset(seeds)
     singles = [ReacherWorld("arm2", "manhattan") for _ in range(n)]
@@ -69,7 +67,6 @@ def test_batched_equals_sequential(threads):
         np.testing.assert_array_equal(ob, np.stack([s[0] for s in steps]))
         np.testing.assert_array_equal(rb, np.array([s[1] for s in steps]))
         assert tb.all() == (t == 49) == steps[0][3]
-    batched.close()
 
 
 def test_same_seed_same_trajectory_and_different_seed_differs():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -105,15 +104,13 @@ class BatchedWorlds:
     ``seeds[i]``, bit for bit.
 
     A tight loop over N ``MjData``: ``mujoco.rollout`` is no faster per step here (the
-    physics, 4 RK4 stages x 2 substeps, is most of the step), and after ``mj_step`` the
+    physics, 4 RK4 stages x 2 substeps, is ~14 us of the step), and after ``mj_step`` the
     fingertip position Reacher-v5 observes comes from the last RK4 stage, which only the
-    ``MjData`` itself holds. ``threads > 1`` steps contiguous slices of the worlds on a
-    thread pool: ``mj_step`` releases the GIL, and each world touches only its own rows, so
-    the result does not depend on the thread count.
+    ``MjData`` itself holds.
     """
 
     def __init__(self, robot: str | RobotCard, task: str | TaskCard, n: int,
-                 episode_steps: int = EPISODE_STEPS, threads: int = 1):
+                 episode_steps: int = EPISODE_STEPS):
         self.spec_ = WorldSpec.of(robot, task)
         self.robot, self.task = self.spec_.robot, self.spec_.task
         self.model = build_model(self.robot)
@@ -127,10 +124,6 @@ class BatchedWorlds:
         self._qvel = np.zeros((n, 2))
         self._vec = np.zeros((n, 2))
         self._t = 0
-        self.threads = max(1, min(threads, n))
-        bounds = np.linspace(0, n, self.threads + 1).astype(int)
-        self._slices = [range(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
     def reset(self, seeds: list[int] | np.ndarray, goals: np.ndarray | None = None) -> np.ndarray:
         """Reset every world; ``goals`` (n, 2) overrides the task's goals (goals do not
@@ -150,11 +143,14 @@ class BatchedWorlds:
     def step(self, actions: np.ndarray):
         actions = np.asarray(actions, dtype=np.float64).reshape(self.n, ACTION_DIM)
         obs = self._obs.copy()
-        if self._pool is None:
-            self._step_slice(self._slices[0], actions)
-        else:
-            list(self._pool.map(self._step_slice, self._slices, [actions] * self.threads))
+        model, nstep, tip, target = self.model, self.robot.frame_skip, self._tip, self._target
         qpos, qvel, vec = self._qpos, self._qvel, self._vec
+        for i, data in enumerate(self.datas):
+            data.ctrl[:] = actions[i]
+            mujoco.mj_step(model, data, nstep=nstep)
+            qpos[i] = data.qpos
+            qvel[i] = data.qvel[:2]
+            vec[i] = data.xipos[tip, :2] - data.xipos[target, :2]
         # the same arithmetic as observe(), vectorised over worlds
         theta = qpos[:, :2]
         self._obs = np.concatenate([np.cos(theta), np.sin(theta), qpos[:, 2:], qvel, vec], axis=1)
@@ -162,22 +158,6 @@ class BatchedWorlds:
         reward = task_reward(self.task, obs, actions, self._obs)
         truncated = np.full(self.n, self._t >= self.episode_steps)
         return self._obs.copy(), reward, np.zeros(self.n, bool), truncated
-
-    def _step_slice(self, worlds: range, actions: np.ndarray) -> None:
-        model, nstep, tip, target = self.model, self.robot.frame_skip, self._tip, self._target
-        qpos, qvel, vec, datas = self._qpos, self._qvel, self._vec, self.datas
-        for i in worlds:
-            data = datas[i]
-            data.ctrl[:] = actions[i]
-            mujoco.mj_step(model, data, nstep=nstep)
-            qpos[i] = data.qpos
-            qvel[i] = data.qvel[:2]
-            vec[i] = data.xipos[tip, :2] - data.xipos[target, :2]
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Exact qpos[:2], qvel[:2] of every world (observations only hold cos/sin)."""
