@@ -12,6 +12,7 @@ import yaml
 from rc_offline.errors import RcOfflineError
 from rc_offline.experiments import runner
 from rc_offline.experiments.recipes import load_recipe
+from rc_offline.locks import lock_pid
 
 TINY = {
     "id": "tiny", "title": "tiny", "description": "target-only smoke recipe",
@@ -94,7 +95,7 @@ def test_plan_locks_resume_and_restart(tmp_path):
         assert runner.command(jobs[0])[-3:] == ["--resume", str(runner.partial_path(
             specs["b"].out_dir)), "--quiet"]
         # a second planner (another `run`) now sees b, c, d locked by this process's runner
-        assert runner._lock_pid(runner.run_lock_path(specs["b"].out_dir)) == os.getpid()
+        assert lock_pid(runner.run_lock_path(specs["b"].out_dir)) == os.getpid()
     finally:
         for j in jobs:
             runner.release_lock(j.spec.out_dir)

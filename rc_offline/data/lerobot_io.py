@@ -40,7 +40,7 @@ from rc_offline.cards import (
 )
 from rc_offline.data.transitions import Transitions
 from rc_offline.errors import RcOfflineError
-from rc_offline.locks import pid_alive
+from rc_offline.locks import lock_pid, pid_alive
 
 CODEBASE_VERSION = "v3.0"
 RC_META_PATH = "meta/rc_offline.json"
@@ -96,8 +96,6 @@ def default_repo_id(out_dir: Path) -> str:
 # Lock and temp dir
 
 
-
-
 def lock_path(out_dir: Path) -> Path:
     return out_dir.parent / f".{out_dir.name}.lock"
 
@@ -128,10 +126,7 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            try:
-                pid = int(path.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
+            pid = lock_pid(path)
             if pid and pid_alive(pid):
                 raise RcOfflineError(
                     f"{out_dir}: another writer (pid {pid}) is writing this dataset; wait for "

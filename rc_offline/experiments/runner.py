@@ -24,9 +24,9 @@ from pathlib import Path
 
 from rc_offline.errors import RcOfflineError
 from rc_offline.experiments.recipes import DatasetSpec, LoadedRecipe, RunSpec
-from rc_offline.locks import pid_alive
+from rc_offline.locks import lock_pid, pid_alive
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.rundir import PARTIAL
+from rc_offline.transfer.rundir import PARTIAL, live_writer
 
 Log = Callable[[str], None]
 POLL_S = 0.2
@@ -37,15 +37,6 @@ def _stderr(line: str) -> None:
 
 
 # -- locks ------------------------------------------------------------------------------------
-
-
-def _lock_pid(path: Path) -> int:
-    try:
-        return int(path.read_text().strip() or 0)
-    except (OSError, ValueError):
-        return 0
-
-
 def run_lock_path(out_dir: Path) -> Path:
     """``runs/v5a/target/.seed0.lock`` for ``runs/v5a/target/seed0``."""
     return out_dir.parent / f".{out_dir.name}.lock"
@@ -59,7 +50,7 @@ def acquire_lock(out_dir: Path) -> bool:
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            pid = _lock_pid(path)
+            pid = lock_pid(path)
             if pid == os.getpid():
                 return True
             if pid and pid_alive(pid):
@@ -74,7 +65,7 @@ def acquire_lock(out_dir: Path) -> bool:
 
 def release_lock(out_dir: Path) -> None:
     path = run_lock_path(out_dir)
-    if _lock_pid(path) == os.getpid():
+    if lock_pid(path) == os.getpid():
         path.unlink(missing_ok=True)
 
 
@@ -121,10 +112,10 @@ def plan(specs: list[RunSpec], log: Log = _stderr) -> tuple[list[Job], dict[str,
         if not acquire_lock(out):
             counts["locked"] += 1
             log(f"skip {spec.label}: locked by a running process (pid "
-                f"{_lock_pid(run_lock_path(out))})")
+                f"{lock_pid(run_lock_path(out))})")
             continue
-        inner_pid = _lock_pid(partial / ".lock")
-        if partial.exists() and inner_pid and inner_pid != os.getpid() and pid_alive(inner_pid):
+        inner_pid = live_writer(partial) if partial.exists() else 0
+        if inner_pid:
             release_lock(out)
             counts["locked"] += 1
             log(f"skip {spec.label}: {partial} is being written by pid {inner_pid}")

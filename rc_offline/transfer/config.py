@@ -71,7 +71,8 @@ class TransferConfig:
                               True)
     relabel_fraction: float = spec("share of source samples whose goal is relabelled (the "
                                    "rest keep their recorded goal, and with it the BC term; "
-                                   "V3 ablation: 1.0 -> ~40, 0.5 -> 57.6)",
+                                   "V3 ablation before observation scaling: 1.0 -> ~40, "
+                                   "0.5 -> 57.6)",
                                    0.5, min=0.0, max=1.0)
     source_rewards: bool = spec("the source data's rewards are used; false = reward-free "
                                 "demonstrations: every source reward comes from the reward "

@@ -19,7 +19,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from rc_offline.errors import RcOfflineError
-from rc_offline.locks import pid_alive
+from rc_offline.locks import lock_pid, pid_alive
 
 PARTIAL = ".partial"
 CHECKPOINT = "checkpoint.safetensors"
@@ -35,10 +35,7 @@ def _atomic_write_text(path: Path, text: str) -> None:
 
 def live_writer(run: Path) -> int:
     """pid of a live process other than this one named by ``run/.lock``, else 0."""
-    try:
-        pid = int((Path(run) / ".lock").read_text().strip() or 0)
-    except (OSError, ValueError):
-        return 0
+    pid = lock_pid(Path(run) / ".lock")
     if pid <= 0 or pid == os.getpid() or not pid_alive(pid):
         return 0  # none, ours, or a crashed writer's stale lock
     return pid
