@@ -1,0 +1,138 @@
+"""Where one SAC update's time goes (torch profiler), and eager vs ``torch.compile``.
+
+1 thread, batch 256, 256x256 networks, random replay data (as ``bench_sac.py``). Prints the
+share of op time spent in matmuls, the ops per update, and with ``--compile`` the speed of
+the critic and actor losses compiled with inductor against eager, interleaved rounds.
+
+    .venv/bin/python benchmarks/profile_sac.py [--updates 50] [--compile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rc_offline.agents.sac import SAC, Batch, SACConfig  # noqa: E402
+
+BUFFER, BATCH = 50_000, 256
+MATMULS = ("aten::bmm", "aten::baddbmm", "aten::addmm", "aten::mm")
+
+
+def replay() -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {"obs": torch.randn(BUFFER, 10, generator=g),
+            "action": torch.rand(BUFFER, 2, generator=g) * 2 - 1,
+            "reward": torch.randn(BUFFER, generator=g), "done": torch.zeros(BUFFER),
+            "next_obs": torch.randn(BUFFER, 10, generator=g)}
+
+
+def stepper(agent: SAC, buf: dict[str, torch.Tensor]):
+    def step() -> None:
+        i = torch.randint(BUFFER, (BATCH,))
+        agent.update(Batch(buf["obs"][i], buf["action"][i], buf["reward"][i],
+                           buf["next_obs"][i], buf["done"][i]))
+    return step
+
+
+class CompiledLossSAC(SAC):
+    """The same update with the critic and actor losses compiled (inductor, CPU)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._critic_loss = torch.compile(self._critic_loss_fn, dynamic=False)
+        self._actor_loss = torch.compile(self._actor_loss_fn, dynamic=False)
+
+    def _critic_loss_fn(self, obs, action, reward, next_obs, done, alpha):
+        with torch.no_grad():
+            next_action, next_log_prob, _ = self.actor(next_obs)
+            next_q = self.critic_target(next_obs, next_action).min(0).values
+            target_q = reward + self.config.gamma * (1 - done) * (next_q - alpha * next_log_prob)
+        return (self.critic(obs, action) - target_q).square().mean(1).sum()
+
+    def _actor_loss_fn(self, obs, alpha, params):
+        action, log_prob, _ = self.actor(obs)
+        q_pi = self.critic(obs, action, params).min(0).values
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
+        return (alpha * log_prob - q_pi).mean() + alpha_loss
+
+    def update(self, batch: Batch) -> dict:
+        alpha = self.alpha
+        loss = self._critic_loss(batch.obs, batch.action, batch.reward, batch.next_obs,
+                                 batch.done, alpha)
+        self.critic_optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_optim.step()
+        loss = self._actor_loss(batch.obs, alpha, [p.detach() for p in self._critic_params])
+        self.actor_optim.zero_grad(set_to_none=True)
+        self.alpha_optim.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_optim.step()
+        self.alpha_optim.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self._target_params, self._critic_params, self.config.tau)
+        return {}
+
+
+def profile(updates: int) -> None:
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    step = stepper(SAC(10, 2, SACConfig()), replay())
+    for _ in range(30):
+        step()
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    matmul = sum(e.self_cpu_time_total for e in events if e.key in MATMULS)
+    print(f"op time per update {total / updates / 1e3:.2f} ms; matmuls {100 * matmul / total:.0f}%"
+          f"; aten::copy_ calls per update "
+          f"{sum(e.count for e in events if e.key == 'aten::copy_') / updates:.0f}; all op calls "
+          f"per update {sum(e.count for e in events if e.key.startswith('aten::')) / updates:.0f}")
+
+
+def compare_compile(rounds: int = 4, steps: int = 100) -> None:
+    buf = replay()
+    eager = stepper(SAC(10, 2, SACConfig()), buf)
+    compiled = stepper(CompiledLossSAC(10, 2, SACConfig()), buf)
+    start = time.perf_counter()
+    for _ in range(5):
+        compiled()
+    print(f"compile + 5 updates: {time.perf_counter() - start:.1f} s")
+    for _ in range(20):
+        eager()
+        compiled()
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            eager()
+        t1 = time.perf_counter()
+        for _ in range(steps):
+            compiled()
+        t2 = time.perf_counter()
+        print(f"round {r}: eager {steps / (t1 - t0):.1f}/s, compiled {steps / (t2 - t1):.1f}/s, "
+              f"compiled/eager {(t1 - t0) / (t2 - t1):.2f}x")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=50)
+    parser.add_argument("--compile", action="store_true", help="also time torch.compile")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    profile(args.updates)
+    if args.compile:
+        compare_compile()
+    print(f"command: `python benchmarks/profile_sac.py {' '.join(sys.argv[1:])}`".rstrip())
+
+
+if __name__ == "__main__":
+    main()
