@@ -14,7 +14,12 @@ import rc_offline.envs  # noqa: F401  (registers rc_offline/Reacher-v0)
 from rc_offline.cards import list_cards, load_robot, load_task
 from rc_offline.config import read_yaml
 from rc_offline.envs.mjcf import build_model, can_collide, capsule_volume, sphere_volume
-from rc_offline.envs.tasks import relabel_goal, task_reward
+from rc_offline.envs.tasks import (
+    relabel_goal,
+    relabel_transitions,
+    rotate_about_base,
+    task_reward,
+)
 from rc_offline.envs.world import BatchedWorlds, ReacherWorld
 from rc_offline.errors import RcOfflineError
 
@@ -111,6 +116,53 @@ def test_dynamics_gap_is_real():
     gap = np.abs(_joint_trajectory("arm1", actions) - _joint_trajectory("arm2", actions)).max()
     # Density alone in Reacher-v5 moves a 50-step trajectory by < 0.05 rad (SPEC §2).
     assert gap > 0.5, f"arm1 vs arm2 joint trajectories differ by only {gap:.3f} rad"
+
+
+@pytest.mark.parametrize("robot", ["arm1", "arm2", "human", "reacher-v5"])
+def test_worlds_are_symmetric_about_the_base_joint(robot):
+    """A transition turned about the base is one the robot really makes (what the rotate
+    relabelling relies on): step a world and its turned copy with the same actions."""
+    rng = np.random.default_rng(1)
+    angle = 2.3
+    goal = np.array([0.08, 0.05])
+    turned_goal = np.array([[math.cos(angle), -math.sin(angle)],
+                            [math.sin(angle), math.cos(angle)]]) @ goal
+    worlds = [ReacherWorld(robot, "euclid"), ReacherWorld(robot, "euclid")]
+    for world, q0, g in zip(worlds, (0.4, 0.4 + angle), (goal, turned_goal), strict=True):
+        world.reset(seed=0)
+        world.set_state(np.array([q0, 2.5, *g]), np.array([1.0, -2.0, 0.0, 0.0]))
+    worst = 0.0
+    for action in rng.uniform(-1, 1, (50, 2)):  # q1 starts near its 3.0 limit: limits too
+        obs, *_ = worlds[0].step(action)
+        turned, *_ = worlds[1].step(action)
+        worst = max(worst, float(np.abs(rotate_about_base(obs, angle) - turned).max()))
+    assert worst < 1e-6, f"{robot}: turned world drifts {worst:.2e} from the turned observation"
+
+
+def test_rotate_relabelling_points_the_goal_and_keeps_its_distance():
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(64, 10))
+    q0 = rng.uniform(-3, 3, 64)
+    obs[:, 0], obs[:, 2] = np.cos(q0), np.sin(q0)
+    nxt = obs + 0.01 * rng.normal(size=obs.shape)
+    nxt[:, 0], nxt[:, 2] = np.cos(q0 + 0.05), np.sin(q0 + 0.05)
+    nxt[:, 4:6] = obs[:, 4:6]  # goals do not move
+    goals = rng.normal(size=(64, 2))
+    new_obs, new_next = relabel_transitions(obs, nxt, goals, rotate=True)
+    direction = new_obs[:, 4:6] / np.linalg.norm(new_obs[:, 4:6], axis=1, keepdims=True)
+    np.testing.assert_allclose(direction, goals / np.linalg.norm(goals, axis=1, keepdims=True),
+                               atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(new_obs[:, 4:6], axis=1),
+                               np.linalg.norm(obs[:, 4:6], axis=1), atol=1e-12)
+    np.testing.assert_array_equal(new_next[:, 4:6], new_obs[:, 4:6])
+    for a in (new_obs, new_next):  # still a unit (cos q0, sin q0) pair; q1, velocities kept
+        np.testing.assert_allclose(a[:, 0] ** 2 + a[:, 2] ** 2, 1.0, atol=1e-12)
+    for before, after in ((obs, new_obs), (nxt, new_next)):
+        np.testing.assert_array_equal(after[:, [1, 3, 6, 7]], before[:, [1, 3, 6, 7]])
+        np.testing.assert_allclose(np.linalg.norm(after[:, 8:10], axis=1),
+                                   np.linalg.norm(before[:, 8:10], axis=1), atol=1e-12)
+    goal_only, _ = relabel_transitions(obs, nxt, goals, rotate=False)
+    np.testing.assert_array_equal(goal_only[:, 4:6], goals)
 
 
 def test_reward_formulas_by_hand():

@@ -156,7 +156,7 @@ def test_behaviour_terms_apply_to_the_fixed_dataset_only(tmp_path, make_dataset)
     source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
     config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan",
                             source_online=True, source_envs=2, relabel_fraction=0.5,
-                            awbc_beta=0.05, **TINY)
+                            relabel_mode="goal", awbc_beta=0.05, **TINY)
     run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
     assert run.agent.config.awbc_beta == 0.05 and run.agent.config.bc_weight > 0
     fixed = run.source.fixed_size
@@ -174,3 +174,49 @@ def test_behaviour_terms_apply_to_the_fixed_dataset_only(tmp_path, make_dataset)
     relabelled = torch.arange(400) < 200
     assert torch.equal(batch["bc_mask"], is_fixed * (~relabelled).float())
     assert torch.equal(batch["awbc_mask"], is_fixed * relabelled.float())
+
+
+def test_rotate_relabelling_keeps_bc_and_alpha_scales_delta_r_dynamics(tmp_path, make_dataset):
+    import math
+
+    from rc_offline.cards import load_task
+    from rc_offline.envs.tasks import task_reward
+    from rc_offline.transfer.rundir import RunDirectory
+
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan",
+                            relabel_mode="rotate", dynamics_temperature=True,
+                            **{**TINY, "classifier_warmup": 0})
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    assert run.agent.config.init_alpha == config.init_alpha
+    assert run.classifiers.warmed_up and run.agent.config.awbc_beta == 0.0
+    run.agent.log_alpha.data.fill_(math.log(0.3))
+
+    def batch():
+        run.generator.manual_seed(0)
+        return run._source_batch(200)[0]
+
+    scaled = batch()
+    k = round(200 * config.relabel_fraction)
+    goals = scaled["obs"][:k, 4:6]
+    assert (goals[:, 0] <= 1e-6).all(), "rotated goals must lie in manhattan's region (x < 0)"
+    radius = goals.norm(dim=1)
+    assert ((radius > 0.06 - 1e-6) & (radius < 0.19 + 1e-6)).all()
+    assert torch.equal(scaled["bc_mask"], torch.ones(200))  # the actions stay right for the goal
+    r_tgt = task_reward(load_task("manhattan"), scaled["obs"], scaled["action"],
+                        scaled["next_obs"])
+    delta = run.classifiers.delta_r_dynamics(scaled["obs"], scaled["action"], scaled["next_obs"])
+    delta = delta - delta.mean()
+    torch.testing.assert_close(scaled["reward"], r_tgt + 0.3 * delta, atol=1e-5, rtol=0)
+    run.config.dynamics_temperature = False
+    torch.testing.assert_close(batch()["reward"], r_tgt + delta, atol=1e-5, rtol=0)
+
+
+def test_invariant_classifier_features_leave_out_the_base_angle(tmp_path, make_dataset):
+    from rc_offline.transfer.rundir import RunDirectory
+
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm2", task="euclid",
+                            classifier_features="invariant", **TINY)
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    assert run.classifiers.features.tolist() == [1, 3, 6, 7]  # cos q1, sin q1, qd0, qd1

@@ -19,6 +19,10 @@ ACTION_DIM = 2
 GOAL = slice(4, 6)
 TIP_MINUS_GOAL = slice(8, 10)
 ROBOT_STATE = [0, 1, 2, 3, 6, 7]  # joint angles (as cos/sin) and velocities: no goal features
+# The robot state without the base angle q0: a planar arm on an unlimited base hinge with no
+# in-plane gravity has dynamics that do not depend on q0, so a classifier that sees q0 can
+# tell two domains apart by *where* the arm works (task regions) instead of how it moves.
+INVARIANT_STATE = [1, 3, 6, 7]
 
 
 def _xp(x: Any):
@@ -52,6 +56,44 @@ def relabel_goal(obs: Any, goal: Any) -> Any:
     out[..., GOAL] = goal
     out[..., TIP_MINUS_GOAL] = tip - goal
     return out
+
+
+def rotate_about_base(obs: Any, angle: Any) -> Any:
+    """The same arm state and goal turned by ``angle`` (radians, one per row) about the base
+    joint: q0 shifts, goal and fingertip-goal vectors rotate, q1 and velocities stay.
+
+    Every card's base is an unlimited vertical hinge with no in-plane gravity, so the turned
+    transition is one the same robot would make with the same action (tested in test_envs).
+    """
+    xp = _xp(obs)
+    c, s = xp.cos(angle), xp.sin(angle)
+    out = obs.copy() if isinstance(obs, np.ndarray) else obs.clone()
+
+    def turn(x_i: int, y_i: int) -> None:
+        x, y = obs[..., x_i], obs[..., y_i]
+        out[..., x_i], out[..., y_i] = c * x - s * y, s * x + c * y
+
+    turn(0, 2)  # (cos q0, sin q0): q0 + angle
+    turn(4, 5)  # goal
+    turn(8, 9)  # fingertip - goal
+    return out
+
+
+def relabel_transitions(obs: Any, next_obs: Any, goals: Any, rotate: bool) -> tuple[Any, Any]:
+    """Source transitions seen with target-task goals, the same goal for s and s'.
+
+    ``rotate=False`` moves only the goal (the recorded action was taken for another goal);
+    ``rotate=True`` turns the whole transition about the base so that its recorded goal
+    points where ``goals`` point: the goal keeps its distance from the base, and the action
+    stays the one the behaviour policy chose for that goal.
+    """
+    if not rotate:
+        return relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+    xp = _xp(obs)
+    recorded = obs[..., GOAL]
+    angle = (xp.arctan2(goals[..., 1], goals[..., 0])
+             - xp.arctan2(recorded[..., 1], recorded[..., 0]))
+    return rotate_about_base(obs, angle), rotate_about_base(next_obs, angle)
 
 
 def sample_goal(task: TaskCard, rng: np.random.Generator) -> np.ndarray:

@@ -67,6 +67,12 @@ class TransferConfig:
     task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)
     w_dynamics: float = spec("weight of delta_r_dynamics", 1.0, min=0.0)
     w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
+    dynamics_temperature: bool = spec("scale delta_r_dynamics by SAC's current alpha: it is "
+                                      "a log-likelihood ratio in nats, like the entropy "
+                                      "bonus, and DARC's objective r/alpha + delta_r - log pi "
+                                      "at temperature alpha is r + alpha (delta_r - log pi). "
+                                      "V5a, seed 0, 5000 updates: 87.6 vs 77.5 unscaled",
+                                      True)
     goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
                               True)
     relabel_fraction: float = spec("share of source samples whose goal is relabelled (the "
@@ -74,13 +80,25 @@ class TransferConfig:
                                    "V3 ablation before observation scaling: 1.0 -> ~40, "
                                    "0.5 -> 57.6)",
                                    0.5, min=0.0, max=1.0)
+    relabel_mode: str = spec("how a source transition gets its target-task goal: goal (only "
+                             "the goal moves; the recorded action was for another goal, so "
+                             "no BC) or rotate (the whole transition turns about the base "
+                             "joint until its goal points into the target region: the "
+                             "arm's dynamics do not depend on its base angle, so the action "
+                             "stays right and BC applies). Seed 0, 5000 updates, "
+                             "init_alpha 0.1: V3 87.5 rotate vs 51.8 goal (init_alpha 1)",
+                             "rotate",
+                             choices=("goal", "rotate"))
     source_rewards: bool = spec("the source data's rewards are used; false = reward-free "
                                 "demonstrations: every source reward comes from the reward "
                                 "model fitted on the target budget", True)
     target_reward_model: bool = spec("learn r_tgt from budgeted target transitions instead of "
                                      "the target card's formula", False)
-    classifier_features: str = spec("classifier inputs: robot (joint state, no goal) or all",
-                                    "robot", choices=("robot", "all"))
+    classifier_features: str = spec("classifier inputs: robot (joint state, no goal), "
+                                    "invariant (robot state without the base angle, which "
+                                    "the dynamics do not depend on) or all. V5a, seed "
+                                    "0, 5000 updates: robot 87.6, invariant 83.0",
+                                    "robot", choices=("robot", "invariant", "all"))
     classifier_noise: float = spec("std of Gaussian noise on the standardised classifier "
                                    "inputs, training only (DARC's 1.0; measured better than "
                                    "0.1 and 0.3 on V1)", 1.0, min=0.0)
@@ -96,6 +114,11 @@ class TransferConfig:
     reward_scale: float = spec("multiply every learning reward by this (SAC's reward scale: "
                                "with per-step rewards ~0.1 the entropy bonus otherwise "
                                "dominates)", 1.0, min=0.0, strict_min=True)
+    init_alpha: float = spec("SAC's initial entropy coefficient (learned from there). "
+                             "Reacher's rewards are ~0.1 per step, so alpha = 1 lets the "
+                             "entropy bonus outweigh them for thousands of updates; V3 "
+                             "(rotate), seed 0, 5000 updates: 1.0 -> 74.7, 0.1 -> 87.5, "
+                             "0.01 -> 87.2", 0.1, min=0.0, strict_min=True)
     bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples whose "
                             "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
                             "offline ablation on arm1/euclid, 5000 updates: 0 -> 80.6, "

@@ -33,7 +33,13 @@ import torch
 
 from rc_offline.agents.sac import SAC, Batch, SACConfig
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
-from rc_offline.envs.tasks import ACTION_DIM, OBS_DIM, relabel_goal, sample_goals_torch, task_reward
+from rc_offline.envs.tasks import (
+    ACTION_DIM,
+    OBS_DIM,
+    relabel_transitions,
+    sample_goals_torch,
+    task_reward,
+)
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
@@ -168,7 +174,8 @@ class CoTrainRun(TransferRun):
             self.target_buffer.load({f"target_buffer.{k}": getattr(p, k)[:n_prior] for k in
                                      ("obs", "action", "reward", "next_obs", "done")})
         self.n_prior = n_prior
-        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight)
+        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
+                               init_alpha=config.init_alpha)
         self.source_agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
         self.scale_observations(self.source_agent)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
@@ -202,7 +209,8 @@ class CoTrainRun(TransferRun):
         if self.comp.task:
             if self.config.goal_relabel:
                 goals = sample_goals_torch(src.task, n, self.generator, self.device)
-                obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+                obs, next_obs = relabel_transitions(obs, next_obs, goals,
+                                                    self.config.relabel_mode == "rotate")
             delta_task = task_reward(src.task, obs, action, next_obs) - reward
             reward = reward + self.config.w_task * delta_task
             stats["delta_r_task_reverse"] = delta_task.mean()
@@ -210,7 +218,7 @@ class CoTrainRun(TransferRun):
                 "bc_mask": torch.zeros(n, device=self.device)}
         if self.classifiers is not None and self.classifiers.warmed_up:
             delta_dyn = self.classifiers.delta_r_reverse(obs, action, next_obs)
-            reward = reward + self.config.w_dynamics * delta_dyn
+            reward = reward + self.dynamics_weight(self.source_agent) * delta_dyn
             stats["delta_r_dynamics_reverse"] = delta_dyn.mean()
             part["delta"] = delta_dyn
         part["reward"] = reward

@@ -35,7 +35,13 @@ import torch
 from rc_offline.agents.sac import SAC, Batch, SACConfig
 from rc_offline.cards import RobotCard, TaskCard
 from rc_offline.envs.evaluation import ActorPolicy, References, evaluate, references
-from rc_offline.envs.tasks import ACTION_DIM, OBS_DIM, relabel_goal, sample_goals_torch, task_reward
+from rc_offline.envs.tasks import (
+    ACTION_DIM,
+    OBS_DIM,
+    relabel_transitions,
+    sample_goals_torch,
+    task_reward,
+)
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
@@ -88,8 +94,10 @@ class SharedTaskCompensation:
     one task is replaced by the other task's reward (card formula, optionally after goal
     relabelling with goals of the other task)."""
 
-    def __init__(self, task_1: TaskCard, task_2: TaskCard, goal_relabel: bool):
+    def __init__(self, task_1: TaskCard, task_2: TaskCard, goal_relabel: bool,
+                 rotate: bool = False):
         self.task_1, self.task_2, self.goal_relabel = task_1, task_2, goal_relabel
+        self.rotate = rotate  # relabel_mode "rotate": turn the transition, not just its goal
 
     def apply(self, to_task: TaskCard, obs, act, next_obs, reward, generator):
         """(obs, next_obs, Δr_task) of transitions seen as ``to_task`` transitions."""
@@ -97,7 +105,7 @@ class SharedTaskCompensation:
             raise ValueError(f"task {to_task.name} is not one of this transfer's tasks")
         if self.goal_relabel:
             goals = sample_goals_torch(to_task, obs.shape[0], generator, obs.device)
-            obs, next_obs = relabel_goal(obs, goals), relabel_goal(next_obs, goals)
+            obs, next_obs = relabel_transitions(obs, next_obs, goals, self.rotate)
         return obs, next_obs, task_reward(to_task, obs, act, next_obs) - reward
 
 
@@ -178,8 +186,10 @@ class MultiTransferRun(TransferRun):
         self.comp = Compensation(True, True, ["multi: shared R1<->R2 classifiers, shared "
                                               "T1<->T2 task compensation"])
         self.dynamics = SharedDynamics(self._make_classifiers(), r1, r2)
-        self.task_comp = SharedTaskCompensation(t1, t2, config.goal_relabel)
-        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight)
+        self.task_comp = SharedTaskCompensation(t1, t2, config.goal_relabel,
+                                                config.relabel_mode == "rotate")
+        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
+                               init_alpha=config.init_alpha)
         secondary = "M21" if self.primary == "M12" else "M12"
         sec_robot, sec_task = cells[secondary]
         sec_seed = int(np.random.SeedSequence([seed, 21]).generate_state(1)[0])
@@ -267,7 +277,7 @@ class MultiTransferRun(TransferRun):
             if self.dynamics.classifiers.warmed_up:
                 delta = self.dynamics.delta(dyn_nb.robot, world.robot, part["obs"],
                                             part["action"], part["next_obs"])
-                part["reward"] = part["reward"] + cfg.w_dynamics * delta
+                part["reward"] = part["reward"] + self.dynamics_weight(world.agent) * delta
                 part["delta"] = delta
                 stats["delta_r_dynamics"] = delta.mean()
             parts.append(part)
@@ -277,6 +287,8 @@ class MultiTransferRun(TransferRun):
                 world.task, part["obs"], part["action"], part["next_obs"], part["reward"],
                 self.generator)
             part["reward"] = part["reward"] + cfg.w_task * delta
+            if self.task_comp.goal_relabel and not self.task_comp.rotate:
+                part["bc_mask"] = torch.zeros_like(part["bc_mask"])  # actions were for other goals
             stats["delta_r_task"] = delta.mean()
             parts.append(part)
         if n_own:

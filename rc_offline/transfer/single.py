@@ -21,9 +21,10 @@ from rc_offline.cards import load_robot, load_task
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
 from rc_offline.envs.tasks import (
     ACTION_DIM,
+    INVARIANT_STATE,
     OBS_DIM,
     ROBOT_STATE,
-    relabel_goal,
+    relabel_transitions,
     sample_goals_torch,
     task_reward,
 )
@@ -33,6 +34,8 @@ from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.sources import SourceData, load_sources
 
+CLASSIFIER_FEATURES = {"robot": list(ROBOT_STATE), "invariant": list(INVARIANT_STATE),
+                       "all": list(range(OBS_DIM))}
 RANDOM_TARGET_STEPS = 100  # target-only SAC starts with random actions, as SB3 does
 
 
@@ -169,11 +172,12 @@ class TransferRun:
         cfg = self.config
         relabels = self.source is not None and self.comp.task and cfg.goal_relabel
         bc_weight = cfg.bc_weight
-        if self.source is None or (relabels and cfg.relabel_fraction >= 1.0
-                                   and cfg.awbc_beta == 0.0):
+        if self.source is None or (relabels and cfg.relabel_mode == "goal"
+                                   and cfg.relabel_fraction >= 1.0 and cfg.awbc_beta == 0.0):
             bc_weight = 0.0
+        awbc = relabels and cfg.relabel_mode == "goal"
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
-                         awbc_beta=cfg.awbc_beta if relabels else 0.0)
+                         awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
 
     def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Mean and std of the source observations the learner trains on (goals relabelled
@@ -195,19 +199,27 @@ class TransferRun:
     def _relabel(self, obs: torch.Tensor, next_obs: torch.Tensor | None,
                  k: int) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Relabel the first ``k`` rows of ``obs`` (and ``next_obs``) in place with fresh
-        target-task goals, the same goal for a transition's two observations."""
+        target-task goals (``relabel_mode``), the same for a transition's two observations."""
         if k:
             goals = sample_goals_torch(self.task, k, self.generator, self.device)
-            obs[:k] = relabel_goal(obs[:k], goals)
+            rotate = self.config.relabel_mode == "rotate"
+            new_obs, new_next = relabel_transitions(
+                obs[:k], obs[:k] if next_obs is None else next_obs[:k], goals, rotate)
+            obs[:k] = new_obs
             if next_obs is not None:
-                next_obs[:k] = relabel_goal(next_obs[:k], goals)
+                next_obs[:k] = new_next
         return obs, next_obs
+
+    def dynamics_weight(self, agent: SAC) -> torch.Tensor | float:
+        """The weight of delta_r_dynamics in ``agent``'s rewards (``dynamics_temperature``)."""
+        if self.config.dynamics_temperature:
+            return self.config.w_dynamics * agent.alpha
+        return self.config.w_dynamics
 
     def _make_classifiers(self):
         from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
 
-        features = list(ROBOT_STATE) if self.config.classifier_features == "robot" \
-            else list(range(OBS_DIM))
+        features = CLASSIFIER_FEATURES[self.config.classifier_features]
         cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
                                min_target_transitions=self.config.classifier_warmup,
                                clip=self.config.delta_r_clip or None)
@@ -269,7 +281,8 @@ class TransferRun:
             if self.config.goal_relabel:
                 k = round(n * self.config.relabel_fraction)  # the first k samples
                 obs, next_obs = self._relabel(obs.clone(), next_obs.clone(), k)
-                bc_mask[:k] = 0.0
+                if self.config.relabel_mode == "goal":  # recorded actions were for other goals
+                    bc_mask[:k] = 0.0
             if self.reward_model is not None:
                 r_tgt = self.reward_model.predict(obs, action, next_obs)
             else:
@@ -283,7 +296,7 @@ class TransferRun:
                                                                      with_metrics=True)
             if self.config.delta_r_center:
                 delta_dyn = delta_dyn - delta_dyn.mean()
-            reward = reward + self.config.w_dynamics * delta_dyn
+            reward = reward + self.dynamics_weight(self.agent) * delta_dyn
             stats["delta_r_dynamics"] = dyn_stats["delta_r_dyn_mean"]
             if self.config.delta_r_clip:
                 stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
