@@ -93,6 +93,11 @@ def test_batch_composition_follows_alpha(datasets, tmp_path):
     expected = task_reward(run.worlds["M12"].task, batch.obs[task_part],
                            batch.action[task_part], batch.next_obs[task_part])
     torch.testing.assert_close(batch.reward[task_part], expected)
+    assert (batch.obs[task_part, 4] <= 1e-6).all()  # rotated into region B (x < 0)
+    # goal-only relabelling keeps no BC on the task part: its actions were for other goals
+    run.task_comp.rotate = False
+    batch, _ = run._world_batch(run.worlds["M12"])
+    assert batch.bc_mask.tolist() == [1.0] * n_dyn + [0.0] * (n_task + n_own)
     # a source world trains mostly on its own dataset, and on the targets' transitions
     src_batch, _ = run._world_batch(run.worlds["M11"])
     assert src_batch.bc_mask.tolist() == [0.0] * 8 + [1.0] * 24
