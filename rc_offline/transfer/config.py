@@ -75,18 +75,18 @@ class TransferConfig:
                                       True)
     goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
                               True)
-    relabel_fraction: float = spec("share of source samples whose goal is relabelled (the "
-                                   "rest keep their recorded goal, and with it the BC term; "
-                                   "V3 ablation before observation scaling: 1.0 -> ~40, "
-                                   "0.5 -> 57.6)",
+    relabel_fraction: float = spec("share of source samples relabelled into the target "
+                                   "goal region (the rest keep their recorded goal). V3, "
+                                   "rotate, init_alpha 1: 1.0 -> 66.7, 0.5 -> 74.7; goal "
+                                   "mode before observation scaling: 1.0 -> ~40, 0.5 -> 57.6",
                                    0.5, min=0.0, max=1.0)
     relabel_mode: str = spec("how a source transition gets its target-task goal: goal (only "
                              "the goal moves; the recorded action was for another goal, so "
                              "no BC) or rotate (the whole transition turns about the base "
                              "joint until its goal points into the target region: the "
                              "arm's dynamics do not depend on its base angle, so the action "
-                             "stays right and BC applies). Seed 0, 5000 updates, "
-                             "init_alpha 0.1: V3 87.5 rotate vs 51.8 goal (init_alpha 1)",
+                             "stays right and BC applies). Seed 0, 5000 updates: V3 87.5 (success "
+                             "0.96) vs goal 80.9 (0.22); V5a 87.6 (0.92) vs 84.6 (0.04)",
                              "rotate",
                              choices=("goal", "rotate"))
     source_rewards: bool = spec("the source data's rewards are used; false = reward-free "
@@ -120,7 +120,9 @@ class TransferConfig:
                              "(rotate), seed 0, 5000 updates: 1.0 -> 74.7, 0.1 -> 87.5, "
                              "0.01 -> 87.2", 0.1, min=0.0, strict_min=True)
     bc_weight: float = spec("behaviour-regularisation weight on fixed-dataset samples whose "
-                            "goal is not relabelled (TD3+BC-style; 0 = off). Default from the "
+                            "recorded action fits their goal: all of them with rotate "
+                            "relabelling, the unrelabelled ones with goal relabelling "
+                            "(TD3+BC-style; 0 = off). Default from the "
                             "offline ablation on arm1/euclid, 5000 updates: 0 -> 80.6, "
                             "2.5 -> 98.2 (before observation scaling: 63.5 and 71.9)", 2.5, min=0.0)
     awbc_beta: float = spec("advantage-weighted BC on source samples with relabelled goals: "
