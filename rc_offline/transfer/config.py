@@ -76,8 +76,9 @@ class TransferConfig:
     goal_relabel: bool = spec("relabel source goals with target-task goals (task transfer)",
                               True)
     relabel_fraction: float = spec("share of source samples relabelled into the target "
-                                   "goal region (the rest keep their recorded goal). V3, "
-                                   "rotate, init_alpha 1: 1.0 -> 66.7, 0.5 -> 74.7; goal "
+                                   "goal region (the rest keep their recorded goal). "
+                                   "Rotate, seed 0: V3 1.0 -> 87.1, 0.5 -> 87.5; V5a 1.0 "
+                                   "-> 86.2, 0.5 -> 87.6; goal "
                                    "mode before observation scaling: 1.0 -> ~40, 0.5 -> 57.6",
                                    0.5, min=0.0, max=1.0)
     relabel_mode: str = spec("how a source transition gets its target-task goal: goal (only "
