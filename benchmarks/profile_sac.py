@@ -65,15 +65,11 @@ class CompiledLossSAC(SAC):
         alpha = self.alpha
         loss = self._critic_loss(batch.obs, batch.action, batch.reward, batch.next_obs,
                                  batch.done, alpha)
-        self.critic_optim.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_optim.step()
+        self._step(self.critic_optim, loss)
         loss = self._actor_loss(batch.obs, alpha, [p.detach() for p in self._critic_params])
-        self.actor_optim.zero_grad(set_to_none=True)
-        self.alpha_optim.zero_grad(set_to_none=True)
-        loss.backward()
-        self.actor_optim.step()
-        self.alpha_optim.step()
+        grads = torch.autograd.grad(loss, [*self._actor_params, self.log_alpha])
+        self.actor_optim.step(grads[:-1])
+        self.alpha_optim.step(grads[-1:])
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, self.config.tau)
         return {}

@@ -158,9 +158,8 @@ def interrupted_then_resumed(cfg, tmp_path, stop_at: int):
 
 
 def test_cotrain_resume_is_exact(datasets, tmp_path):
-    # dynamics off: DomainClassifiers' checkpoint does not hold its Adam moments yet, which
-    # makes any run with classifiers (Algorithm 1 included) resume only approximately
-    cfg = config(datasets, dynamics_compensation=False, eval_every=15, explore_theta=1.0)
+    # classifiers on: their Adam moments are in the checkpoint, so Δr_dyn resumes exactly too
+    cfg = config(datasets, dynamics_compensation=True, eval_every=15, explore_theta=1.0)
     straight, resumed, a, b = interrupted_then_resumed(cfg, tmp_path, stop_at=40)
     assert {k: v for k, v in straight.items() if k != "wall_s"} == \
         {k: v for k, v in resumed.items() if k != "wall_s"}

@@ -17,7 +17,8 @@ Pieces beyond textbook SAC, each off by default so plain SAC is recovered exactl
 
 Speed: the twin critics are one module with stacked weights (one batched matmul per layer
 for both heads), the actor's pass through the critic uses detached critic weights (no critic
-weight gradients are computed there), optimisers are fused, and ``update`` returns 0-dim
+weight gradients are computed there), Adam is the fused kernel stepped with explicit
+gradients (:mod:`rc_offline.optim`), and ``update`` returns 0-dim
 tensors so a training loop never has to wait on the device each step (see
 :func:`metrics_to_floats`).
 """
@@ -35,6 +36,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from rc_offline.config import from_mapping, spec, to_mapping
+from rc_offline.optim import FusedAdam, clip_grad_norm_
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # clamp of the actor's log standard deviation
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -191,14 +193,6 @@ def advantage_weighted(error: Tensor, logits: Tensor, mask: Tensor) -> Tensor:
     return (weights * error).sum()
 
 
-def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
-    # fused Adam: one kernel for all parameters (CPU and CUDA in torch >= 2.4)
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError):  # pragma: no cover - old torch / exotic device
-        return torch.optim.Adam(params, lr=lr, foreach=device.type == "cuda")
-
-
 def metrics_to_floats(metrics: dict[str, Tensor]) -> dict[str, float]:
     """0-dim metric tensors -> floats with a single device sync."""
     if not metrics:
@@ -224,13 +218,14 @@ class SAC:
         self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device,
                                       requires_grad=cfg.learn_alpha)
         self.target_entropy = cfg.resolved_target_entropy(act_dim)
-        self.actor_optim = _adam(self.actor.parameters(), cfg.actor_lr, self.device)
-        self.critic_optim = _adam(self.critic.parameters(), cfg.critic_lr, self.device)
-        self.alpha_optim = _adam([self.log_alpha], cfg.alpha_lr, self.device)
         self.num_updates = 0
         # weights then biases: the order EnsembleMLP.forward(params=...) expects
         self._critic_params = [*self.critic.net.weights, *self.critic.net.biases]
         self._target_params = [*self.critic_target.net.weights, *self.critic_target.net.biases]
+        self._actor_params = list(self.actor.parameters())
+        self.actor_optim = FusedAdam(self._actor_params, cfg.actor_lr)
+        self.critic_optim = FusedAdam(self._critic_params, cfg.critic_lr)
+        self.alpha_optim = FusedAdam([self.log_alpha], cfg.alpha_lr)
 
     # ------------------------------------------------------------------ learning
     def _autocast(self):
@@ -271,11 +266,7 @@ class SAC:
         with self._autocast():
             q = self.critic(obs, action)  # (2, B)
         critic_loss = (q - target_q).square().mean(1).sum()
-        self.critic_optim.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        if cfg.grad_clip_norm is not None:
-            nn.utils.clip_grad_norm_(self._critic_params, cfg.grad_clip_norm)
-        self.critic_optim.step()
+        self._step(self.critic_optim, critic_loss)
 
         # --- actor: maximise min Q - alpha log pi through detached critic weights, so only
         # the action path is differentiated (no critic weight gradients are computed)
@@ -299,19 +290,13 @@ class SAC:
                     bc_err, advantage / cfg.awbc_beta, batch.awbc_mask)
         else:
             actor_loss = (alpha_s * log_prob - q_pi).mean()
-        self.actor_optim.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        if cfg.grad_clip_norm is not None:
-            nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip_norm)
-        self.actor_optim.step()
+        self._step(self.actor_optim, actor_loss)
 
         # --- temperature: drive the policy entropy towards target_entropy
         log_prob = log_prob.detach()
         alpha_loss = -(self.log_alpha * (log_prob + self.target_entropy)).mean()
         if cfg.learn_alpha:
-            self.alpha_optim.zero_grad(set_to_none=True)
-            alpha_loss.backward()
-            self.alpha_optim.step()
+            self.alpha_optim.step(torch.autograd.grad(alpha_loss, self.alpha_optim.params))
 
         # --- target critics: Polyak averaging (stacked weights: a handful of tensors)
         with torch.no_grad():
@@ -320,6 +305,12 @@ class SAC:
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(),
                 "alpha": alpha, "alpha_loss": alpha_loss.detach(), "q_mean": q.detach().mean(),
                 "entropy": -log_prob.mean(), "bc_loss": bc_loss.detach()}
+
+    def _step(self, optim: FusedAdam, loss: Tensor) -> None:
+        grads = torch.autograd.grad(loss, optim.params)
+        if self.config.grad_clip_norm is not None:
+            clip_grad_norm_(grads, self.config.grad_clip_norm)
+        optim.step(grads)
 
     # ------------------------------------------------------------------ acting
     @torch.inference_mode()
@@ -354,7 +345,7 @@ class SAC:
         out["log_alpha"] = self.log_alpha
         out["num_updates"] = torch.tensor(self.num_updates, dtype=torch.int64)
         for name, opt in self._optimizers().items():
-            for idx, state in opt.state_dict()["state"].items():
+            for idx, state in opt.state_dict().items():
                 for k, v in state.items():
                     out[f"optim.{name}.{idx}.{k}"] = torch.as_tensor(v)
         # safetensors wants contiguous tensors that share no memory
@@ -372,14 +363,13 @@ class SAC:
             self.log_alpha.copy_(state["log_alpha"])
         self.num_updates = int(state["num_updates"])
         for name, opt in self._optimizers().items():
-            current = opt.state_dict()
             prefix = f"optim.{name}."
             restored: dict[int, dict[str, Tensor]] = {}
             for k, v in state.items():
                 if k.startswith(prefix):
                     idx, key = k[len(prefix):].split(".", 1)
                     restored.setdefault(int(idx), {})[key] = v
-            opt.load_state_dict({"state": restored, "param_groups": current["param_groups"]})
+            opt.load_state_dict(restored)
 
-    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+    def _optimizers(self) -> dict[str, FusedAdam]:
         return {"actor": self.actor_optim, "critic": self.critic_optim, "alpha": self.alpha_optim}

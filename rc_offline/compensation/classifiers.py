@@ -24,6 +24,7 @@ from torch import Tensor, nn
 
 from rc_offline.config import spec
 from rc_offline.envs.tasks import ROBOT_STATE
+from rc_offline.optim import FusedAdam
 
 SOURCE, TARGET = 0, 1  # logit / label index of each domain
 
@@ -70,7 +71,7 @@ class DomainClassifiers:
         self.q_sa = mlp(n + act_dim, hidden, 2).to(self.device)
         self.q_sas = mlp(2 * n + act_dim, hidden, 2).to(self.device)
         params = [*self.q_sa.parameters(), *self.q_sas.parameters()]
-        self.optim = torch.optim.Adam(params, lr=cfg.lr)
+        self.optim = FusedAdam(params, lr=cfg.lr)
         self.num_target_transitions = 0  # how many distinct target transitions exist (callers)
         self.num_updates = 0
         # input standardisation (set_input_stats): noise_std is then in units of each
@@ -145,9 +146,7 @@ class DomainClassifiers:
         loss_sa = (F.cross_entropy(out_sa, labels, reduction="none") * weight).sum()
         loss_sas = (F.cross_entropy(out_sas, labels, reduction="none") * weight).sum()
         loss = loss_sa + loss_sas
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optim.step()
+        self.optim.step(torch.autograd.grad(loss, self.optim.params))
         self.num_updates += 1
         with torch.no_grad():
             acc_sa = ((out_sa.argmax(-1) == labels).float() * weight).sum()
@@ -184,7 +183,7 @@ class DomainClassifiers:
         out["num_updates"] = torch.tensor(self.num_updates)
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
             out[f"input.{name}"] = getattr(self, name)
-        for idx, state in self.optim.state_dict()["state"].items():
+        for idx, state in self.optim.state_dict().items():
             for k, v in state.items():
                 out[f"optim.{idx}.{k}"] = torch.as_tensor(v)
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
@@ -203,6 +202,4 @@ class DomainClassifiers:
             if k.startswith("optim."):
                 idx, key = k[len("optim."):].split(".", 1)
                 restored.setdefault(int(idx), {})[key] = v.to(self.device)
-        if restored:
-            groups = self.optim.state_dict()["param_groups"]
-            self.optim.load_state_dict({"state": restored, "param_groups": groups})
+        self.optim.load_state_dict(restored)

@@ -19,6 +19,7 @@ from rc_offline.cards import TaskCard, load_task
 from rc_offline.compensation.classifiers import mlp
 from rc_offline.config import spec
 from rc_offline.envs.tasks import OBS_DIM, relabel_goal, sample_goals, task_reward
+from rc_offline.optim import FusedAdam
 
 
 def delta_r_task(source_task: TaskCard | str, target_task: TaskCard | str, obs: Any, act: Any,
@@ -69,8 +70,7 @@ class RewardModel:
         self.device = torch.device(device)
         self.features = torch.as_tensor(list(cfg.features), dtype=torch.long, device=self.device)
         self.net = mlp(2 * len(cfg.features) + act_dim, tuple(cfg.hidden_sizes), 1).to(self.device)
-        self.optim = torch.optim.Adam(self.net.parameters(), lr=cfg.lr,
-                                      weight_decay=cfg.weight_decay)
+        self.optim = FusedAdam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.num_updates = 0
         in_dim = 2 * len(cfg.features) + act_dim
         # input standardisation (set_input_stats); identity until set
@@ -103,9 +103,7 @@ class RewardModel:
             self.set_input_stats(obs, act, next_obs)
         pred = self.net(self._inputs(obs, act, next_obs)).squeeze(-1)
         loss = (pred - self._tensor(reward).reshape(-1)).square().mean()
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optim.step()
+        self.optim.step(torch.autograd.grad(loss, self.optim.params))
         self.num_updates += 1
         return {"reward_model_loss": loss.detach()}
 
