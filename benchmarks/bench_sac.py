@@ -8,6 +8,12 @@ rounds in one process (these machines are noisy) and the median per-round ratio 
 
     .venv/bin/python benchmarks/bench_sac.py [--rounds 5] [--steps 200] [--device cpu] [--bf16]
 
+The table also gives minor page faults per update (``getrusage``), because how glibc's
+malloc happens to treat 256-512 KB tensor blocks depends on the process's allocation history:
+a profiling script here paid ~1000 faults per update (fresh mmap pages every update,
+measured ~1.1-1.3x slower); both learners in this script run at ~0, and a whole
+``rc-offline transfer`` run averages ~65 per update, start-up included.
+
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
 """
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import resource
 import statistics
 import sys
 import time
@@ -78,13 +85,15 @@ def run_ours(agent: SAC, buf: dict[str, torch.Tensor], steps: int) -> None:
     metrics_to_floats(metrics)  # a logger reads the metrics once per block: one sync
 
 
-def timed(fn) -> float:
+def timed(fn, faults: list[int]) -> float:
+    """Seconds ``fn`` takes; appends the minor page faults it caused to ``faults``."""
     if torch.cuda.is_available():
         torch.cuda.synchronize()
-    start = time.perf_counter()
+    start, faults0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     fn()
     if torch.cuda.is_available():
         torch.cuda.synchronize()
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0)
     return time.perf_counter() - start
 
 
@@ -108,16 +117,18 @@ def main() -> None:
         run_ours(agent_bf16, buf, 20)
 
     ours_rates, sb3_rates, bf16_rates, ratios, bf16_ratios = [], [], [], [], []
+    faults: dict[str, list[int]] = {"sb3": [], "ours": [], "bf16": []}
     for r in range(args.rounds):
-        t_sb3 = timed(lambda: sb3.train(gradient_steps=args.steps, batch_size=BATCH))
-        t_ours = timed(lambda: run_ours(agent, buf, args.steps))
+        t_sb3 = timed(lambda: sb3.train(gradient_steps=args.steps, batch_size=BATCH),
+                      faults["sb3"])
+        t_ours = timed(lambda: run_ours(agent, buf, args.steps), faults["ours"])
         sb3_rates.append(args.steps / t_sb3)
         ours_rates.append(args.steps / t_ours)
         ratios.append(t_sb3 / t_ours)
         line = (f"round {r}: sb3 {sb3_rates[-1]:.1f}/s  ours {ours_rates[-1]:.1f}/s  "
                 f"ratio {ratios[-1]:.2f}")
         if agent_bf16 is not None:
-            t_bf16 = timed(lambda: run_ours(agent_bf16, buf, args.steps))
+            t_bf16 = timed(lambda: run_ours(agent_bf16, buf, args.steps), faults["bf16"])
             bf16_rates.append(args.steps / t_bf16)
             bf16_ratios.append(t_sb3 / t_bf16)
             line += f"  ours-bf16 {bf16_rates[-1]:.1f}/s  ratio {bf16_ratios[-1]:.2f}"
@@ -129,15 +140,16 @@ def main() -> None:
     print(f"\nSAC gradient updates/s ({args.device}, {args.threads} thread(s), batch {BATCH}, "
           f"256x256 actor and twin critics, fp32; {args.rounds} alternating rounds of "
           f"{args.steps} updates)\n")
-    print("| learner | median updates/s | min | max |")
-    print("|---|---:|---:|---:|")
-    rows = [("Stable-Baselines3 SAC " + stable_baselines3.__version__, sb3_rates),
-            ("rc-offline SAC (fp32)", ours_rates)]
+    print("| learner | median updates/s | min | max | page faults / update |")
+    print("|---|---:|---:|---:|---:|")
+    rows = [("Stable-Baselines3 SAC " + stable_baselines3.__version__, sb3_rates, "sb3"),
+            ("rc-offline SAC (fp32)", ours_rates, "ours")]
     if bf16_rates:
-        rows.append(("rc-offline SAC (bf16_matmul)", bf16_rates))
-    for name, rates in rows:
+        rows.append(("rc-offline SAC (bf16_matmul)", bf16_rates, "bf16"))
+    for name, rates, key in rows:
+        per_update = statistics.median(faults[key]) / args.steps
         print(f"| {name} | {statistics.median(rates):.1f} | {min(rates):.1f} | "
-              f"{max(rates):.1f} |")
+              f"{max(rates):.1f} | {per_update:.0f} |")
     print(f"\nmedian ratio rc-offline (fp32) / SB3: **{statistics.median(ratios):.2f}x** "
           f"(per-round: {', '.join(f'{x:.2f}' for x in ratios)})")
     if bf16_ratios:
