@@ -65,7 +65,7 @@ class CompiledLossSAC(SAC):
         alpha = self.alpha
         loss = self._critic_loss(batch.obs, batch.action, batch.reward, batch.next_obs,
                                  batch.done, alpha)
-        self._step(self.critic_optim, loss)
+        self.critic_optim.minimize(loss)
         loss = self._actor_loss(batch.obs, alpha, [p.detach() for p in self._critic_params])
         grads = torch.autograd.grad(loss, [*self._actor_params, self.log_alpha])
         self.actor_optim.step(grads[:-1])

@@ -42,6 +42,13 @@ class FusedAdam:
                            weight_decay=self.weight_decay, eps=self.eps, amsgrad=False,
                            maximize=False)
 
+    def minimize(self, loss: Tensor, max_norm: float | None = None) -> None:
+        """One step down ``loss``'s gradient, clipped to total norm ``max_norm`` if given."""
+        grads = torch.autograd.grad(loss, self.params)
+        if max_norm is not None:
+            clip_grad_norm_(grads, max_norm)
+        self.step(grads)
+
     def state_dict(self) -> dict[int, dict[str, Tensor]]:
         return {i: {"step": s, "exp_avg": m, "exp_avg_sq": v} for i, (s, m, v) in
                 enumerate(zip(self.step_count, self.exp_avg, self.exp_avg_sq, strict=True))}
@@ -53,6 +60,20 @@ class FusedAdam:
                 self.step_count[i].copy_(torch.as_tensor(entry["step"]).reshape(()))
                 self.exp_avg[i].copy_(entry["exp_avg"])
                 self.exp_avg_sq[i].copy_(entry["exp_avg_sq"])
+
+    def flat_state(self, prefix: str) -> dict[str, Tensor]:
+        """The moments as ``{prefix}{index}.{name}`` tensors, the layout checkpoints use."""
+        return {f"{prefix}{i}.{k}": v for i, entry in self.state_dict().items()
+                for k, v in entry.items()}
+
+    def load_flat_state(self, state: dict[str, Tensor], prefix: str) -> None:
+        """Inverse of :meth:`flat_state`; keys without ``prefix`` are ignored."""
+        restored: dict[int, dict[str, Tensor]] = {}
+        for k, v in state.items():
+            if k.startswith(prefix):
+                idx, key = k[len(prefix):].split(".", 1)
+                restored.setdefault(int(idx), {})[key] = v
+        self.load_state_dict(restored)
 
 
 def clip_grad_norm_(grads: Sequence[Tensor], max_norm: float) -> None:

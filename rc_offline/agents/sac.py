@@ -36,7 +36,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from rc_offline.config import from_mapping, spec, to_mapping
-from rc_offline.optim import FusedAdam, clip_grad_norm_
+from rc_offline.optim import FusedAdam
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # clamp of the actor's log standard deviation
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -266,7 +266,7 @@ class SAC:
         with self._autocast():
             q = self.critic(obs, action)  # (2, B)
         critic_loss = (q - target_q).square().mean(1).sum()
-        self._step(self.critic_optim, critic_loss)
+        self.critic_optim.minimize(critic_loss, cfg.grad_clip_norm)
 
         # --- actor: maximise min Q - alpha log pi through detached critic weights, so only
         # the action path is differentiated (no critic weight gradients are computed)
@@ -290,13 +290,13 @@ class SAC:
                     bc_err, advantage / cfg.awbc_beta, batch.awbc_mask)
         else:
             actor_loss = (alpha_s * log_prob - q_pi).mean()
-        self._step(self.actor_optim, actor_loss)
+        self.actor_optim.minimize(actor_loss, cfg.grad_clip_norm)
 
         # --- temperature: drive the policy entropy towards target_entropy
         log_prob = log_prob.detach()
         alpha_loss = -(self.log_alpha * (log_prob + self.target_entropy)).mean()
         if cfg.learn_alpha:
-            self.alpha_optim.step(torch.autograd.grad(alpha_loss, self.alpha_optim.params))
+            self.alpha_optim.minimize(alpha_loss)
 
         # --- target critics: Polyak averaging (stacked weights: a handful of tensors)
         with torch.no_grad():
@@ -305,12 +305,6 @@ class SAC:
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(),
                 "alpha": alpha, "alpha_loss": alpha_loss.detach(), "q_mean": q.detach().mean(),
                 "entropy": -log_prob.mean(), "bc_loss": bc_loss.detach()}
-
-    def _step(self, optim: FusedAdam, loss: Tensor) -> None:
-        grads = torch.autograd.grad(loss, optim.params)
-        if self.config.grad_clip_norm is not None:
-            clip_grad_norm_(grads, self.config.grad_clip_norm)
-        optim.step(grads)
 
     # ------------------------------------------------------------------ acting
     @torch.inference_mode()
@@ -345,9 +339,7 @@ class SAC:
         out["log_alpha"] = self.log_alpha
         out["num_updates"] = torch.tensor(self.num_updates, dtype=torch.int64)
         for name, opt in self._optimizers().items():
-            for idx, state in opt.state_dict().items():
-                for k, v in state.items():
-                    out[f"optim.{name}.{idx}.{k}"] = torch.as_tensor(v)
+            out |= opt.flat_state(f"optim.{name}.")
         # safetensors wants contiguous tensors that share no memory
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
@@ -363,13 +355,7 @@ class SAC:
             self.log_alpha.copy_(state["log_alpha"])
         self.num_updates = int(state["num_updates"])
         for name, opt in self._optimizers().items():
-            prefix = f"optim.{name}."
-            restored: dict[int, dict[str, Tensor]] = {}
-            for k, v in state.items():
-                if k.startswith(prefix):
-                    idx, key = k[len(prefix):].split(".", 1)
-                    restored.setdefault(int(idx), {})[key] = v
-            opt.load_state_dict(restored)
+            opt.load_flat_state(state, f"optim.{name}.")
 
     def _optimizers(self) -> dict[str, FusedAdam]:
         return {"actor": self.actor_optim, "critic": self.critic_optim, "alpha": self.alpha_optim}

@@ -146,7 +146,7 @@ class DomainClassifiers:
         loss_sa = (F.cross_entropy(out_sa, labels, reduction="none") * weight).sum()
         loss_sas = (F.cross_entropy(out_sas, labels, reduction="none") * weight).sum()
         loss = loss_sa + loss_sas
-        self.optim.step(torch.autograd.grad(loss, self.optim.params))
+        self.optim.minimize(loss)
         self.num_updates += 1
         with torch.no_grad():
             acc_sa = ((out_sa.argmax(-1) == labels).float() * weight).sum()
@@ -183,9 +183,7 @@ class DomainClassifiers:
         out["num_updates"] = torch.tensor(self.num_updates)
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
             out[f"input.{name}"] = getattr(self, name)
-        for idx, state in self.optim.state_dict().items():
-            for k, v in state.items():
-                out[f"optim.{idx}.{k}"] = torch.as_tensor(v)
+        out |= self.optim.flat_state("optim.")
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
@@ -197,9 +195,4 @@ class DomainClassifiers:
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
             if f"input.{name}" in state:
                 setattr(self, name, state[f"input.{name}"].to(self.device))
-        restored: dict[int, dict[str, Tensor]] = {}
-        for k, v in state.items():
-            if k.startswith("optim."):
-                idx, key = k[len("optim."):].split(".", 1)
-                restored.setdefault(int(idx), {})[key] = v.to(self.device)
-        self.optim.load_state_dict(restored)
+        self.optim.load_flat_state(state, "optim.")

@@ -103,7 +103,7 @@ class RewardModel:
             self.set_input_stats(obs, act, next_obs)
         pred = self.net(self._inputs(obs, act, next_obs)).squeeze(-1)
         loss = (pred - self._tensor(reward).reshape(-1)).square().mean()
-        self.optim.step(torch.autograd.grad(loss, self.optim.params))
+        self.optim.minimize(loss)
         self.num_updates += 1
         return {"reward_model_loss": loss.detach()}
 
