@@ -14,6 +14,9 @@ a profiling script here paid ~1000 faults per update (fresh mmap pages every upd
 measured ~1.1-1.3x slower); both learners in this script run at ~0, and a whole
 ``rc-offline transfer`` run averages ~65 per update, start-up included.
 
+``--busy`` runs a busy-looping Python process beside the measurement, as on a shared machine
+(compare ``--threads 1`` with ``--threads 2``: torch's second thread needs the second core).
+
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
 """
@@ -24,6 +27,7 @@ import argparse
 import platform
 import resource
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -104,6 +108,8 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--bf16", action="store_true", help="also time ours with bf16 matmuls")
+    parser.add_argument("--busy", action="store_true",
+                        help="keep one other process busy on the CPU while measuring")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -116,6 +122,18 @@ def main() -> None:
     if agent_bf16 is not None:
         run_ours(agent_bf16, buf, 20)
 
+    neighbour = (subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                 if args.busy else None)
+    try:
+        rates = measure(args, sb3, agent, agent_bf16, buf)
+    finally:
+        if neighbour is not None:
+            neighbour.kill()
+    report(args, *rates)
+
+
+def measure(args, sb3, agent, agent_bf16, buf):
+    """Alternating rounds; returns per-round rates, ratios and page faults."""
     ours_rates, sb3_rates, bf16_rates, ratios, bf16_ratios = [], [], [], [], []
     faults: dict[str, list[int]] = {"sb3": [], "ours": [], "bf16": []}
     for r in range(args.rounds):
@@ -133,12 +151,15 @@ def main() -> None:
             bf16_ratios.append(t_sb3 / t_bf16)
             line += f"  ours-bf16 {bf16_rates[-1]:.1f}/s  ratio {bf16_ratios[-1]:.2f}"
         print(line, file=sys.stderr)
+    return sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults
 
+
+def report(args, sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults) -> None:
     import stable_baselines3
 
     cmd = "python benchmarks/bench_sac.py " + " ".join(sys.argv[1:])
     print(f"\nSAC gradient updates/s ({args.device}, {args.threads} thread(s), batch {BATCH}, "
-          f"256x256 actor and twin critics, fp32; {args.rounds} alternating rounds of "
+          f"256x256 actor and twin critics, fp32{', busy neighbour' if args.busy else ''}; {args.rounds} alternating rounds of "
           f"{args.steps} updates)\n")
     print("| learner | median updates/s | min | max | page faults / update |")
     print("|---|---:|---:|---:|---:|")

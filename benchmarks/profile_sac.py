@@ -10,6 +10,7 @@ the critic and actor losses compiled with inductor against eager, interleaved ro
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 import time
 from pathlib import Path
@@ -82,6 +83,15 @@ def profile(updates: int) -> None:
     step = stepper(SAC(10, 2, SACConfig()), replay())
     for _ in range(30):
         step()
+    faults0, start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt, time.perf_counter()
+    for _ in range(100):
+        step()
+    seconds = time.perf_counter() - start
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0
+    # glibc may serve 256-512 KB tensor blocks from fresh mmap pages every update; compare
+    # with MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=2147483647 in the env
+    print(f"unprofiled: {100 / seconds:.1f} updates/s, {faults / 100:.0f} minor page faults "
+          f"per update")
     with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(updates):
             step()
