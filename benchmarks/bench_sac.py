@@ -10,9 +10,8 @@ rounds in one process (these machines are noisy) and the median per-round ratio 
 
 The table also gives minor page faults per update (``getrusage``), because how glibc's
 malloc happens to treat 256-512 KB tensor blocks depends on the process's allocation history:
-a profiling script here paid ~1000 faults per update (fresh mmap pages every update,
-measured ~1.1-1.3x slower); both learners in this script run at ~0, and a whole
-``rc-offline transfer`` run averages ~65 per update, start-up included.
+``benchmarks/profile_sac.py``'s process pays ~1000 per update (fresh mmap pages every
+update); both learners in this script run at ~0 (figures in docs/BENCHMARKS.md).
 
 ``--busy`` runs a busy-looping Python process beside the measurement, as on a shared machine
 (compare ``--threads 1`` with ``--threads 2``: torch's second thread needs the second core).
