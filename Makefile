@@ -1,6 +1,8 @@
 # Two commands on a fresh machine: `make demo` (the main job on built-in defaults) and
 # `make test`. Both build .venv with python3.12 when it is missing or older than the
-# dependency files.
+# dependency files. Camera views and policy videos render headless with MuJoCo on EGL: pip
+# brings PyOpenGL (via mujoco) and PyAV; the EGL library itself is the system's (Mesa libEGL,
+# llvmpipe without a GPU), which pip cannot install.
 PYTHON ?= python3.12
 VENV := .venv
 BIN := $(VENV)/bin

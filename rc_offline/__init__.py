@@ -1,8 +1,71 @@
-"""rc-offline: transfer robot policies across robots and tasks by reward compensation."""
+"""rc-offline: transfer robot policies across robots and tasks by reward compensation.
 
+Importing the package registers its Gymnasium ids (``rc_offline/Reacher-v0``), as Gymnasium
+plugin packages do, without importing Gymnasium itself: ``import gymnasium`` costs ~0.2 s,
+which the CLI's start-up (``rc-offline --help``, ~0.1 s) must not pay. If Gymnasium is
+already imported the ids are registered now; otherwise a one-shot import hook registers them
+right after Gymnasium's own import finishes, and then removes itself.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from importlib.machinery import ModuleSpec
+    from types import ModuleType
 
 try:
     __version__ = version("rc-offline")
 except PackageNotFoundError:  # running from a source tree without install
     __version__ = "0.0.0+local"
+
+# Gymnasium id -> entry point (the world module is imported only by gymnasium.make)
+ENV_IDS = {"rc_offline/Reacher-v0": "rc_offline.envs.world:ReacherWorld"}
+
+
+def register_envs() -> None:
+    """Register rc-offline's Gymnasium ids (idempotent); imports Gymnasium."""
+    import gymnasium as gym
+
+    for env_id, entry_point in ENV_IDS.items():
+        if env_id not in gym.registry:
+            # gymnasium.make("rc_offline/Reacher-v0", robot="arm2", task="manhattan")
+            gym.register(env_id, entry_point=entry_point)
+
+
+class _RegisterAfterGymnasium:
+    """A ``sys.meta_path`` finder (duck-typed: ``importlib.abc`` costs ~20 ms) that finds
+    nothing itself: when ``gymnasium`` is about to be imported, it hands back the
+    real spec with the loader's ``exec_module`` wrapped so that :func:`register_envs` runs
+    once Gymnasium's ``__init__`` has finished."""
+
+    def find_spec(self, fullname: str, path=None, target=None) -> ModuleSpec | None:
+        if fullname != "gymnasium":
+            return None
+        _remove_hook()  # before the lookup below, which would otherwise come back here
+        spec = importlib.util.find_spec("gymnasium")
+        loader = spec.loader if spec is not None else None
+        if loader is None or not hasattr(loader, "exec_module"):
+            return spec  # not installed (the import fails as usual) or an unusual loader
+        exec_module = loader.exec_module
+
+        def exec_then_register(module: ModuleType) -> None:
+            exec_module(module)
+            register_envs()
+
+        loader.exec_module = exec_then_register  # this spec's own loader instance only
+        return spec
+
+
+def _remove_hook() -> None:
+    sys.meta_path[:] = [f for f in sys.meta_path if not isinstance(f, _RegisterAfterGymnasium)]
+
+
+if "gymnasium" in sys.modules:
+    register_envs()
+elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterAfterGymnasium())

@@ -9,11 +9,13 @@ description: >
   dynamics term does its work, the curve with it rises with the budget.
 algorithm: single
 sources:
-  - {robot: arm1, task: euclid, policy: mixed-any-branch, episodes: 1000, seed: 0}  # experts reach with either elbow branch
+  - {robot: arm1, task: euclid, policy: mixed-minus-branch, episodes: 1000, seed: 0}  # either elbow branch, mostly the infeasible one
 targets:
   - {robot: arm1-stop, task: euclid}
 config:
   updates: 10000
+  bc_feasibility: true   # as recipes/dyn-stop.yaml
+  classifier_noise: 0.3
 seeds: 5
 variants:
   b0_no_dyn: {budget: 0, dynamics_compensation: false}

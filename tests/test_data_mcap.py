@@ -23,8 +23,9 @@ def test_export_is_readable_by_mcap_reader(small_dataset, tmp_path):
         reader = make_reader(f)
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
-        assert sorted(topics) == [f"/rc_offline/{t}" for t in TOPICS]
-        for c in topics.values():
+        fox = {"/rc_offline/transforms", "/rc_offline/scene"}  # tests/test_data_mcap_foxglove.py
+        assert sorted(set(topics) - fox) == [f"/rc_offline/{t}" for t in TOPICS]
+        for c in (c for c in topics.values() if c.topic not in fox):
             assert c.message_encoding == "json"
             assert summary.schemas[c.schema_id].encoding == "jsonschema"
         counts = {summary.channels[k].topic: v

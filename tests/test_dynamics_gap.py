@@ -279,6 +279,19 @@ def test_mixed_any_branch_keeps_the_mixture_shares():
     assert t.metadata["mixture"]["noisy-expert-any-branch"] == 0.4
 
 
+def test_minus_branch_expert_prefers_the_minus_elbow_branch():
+    from rc_offline.envs.policies import BRANCH_SHARES
+    from rc_offline.envs.rollout import rollout_transitions
+
+    t = rollout_transitions("arm1", "euclid", "expert-minus-branch", 200, seed=0)
+    final_q1 = np.arctan2(t.next_observation[49::50, 3], t.next_observation[49::50, 1])
+    reached = np.abs(final_q1) > 0.2  # a goal near full stretch leaves the branch undecided
+    share = float((final_q1[reached] < 0).mean())
+    assert abs(share - BRANCH_SHARES["-minus-branch"]) < 0.08 and share > 0.55
+    mixed = rollout_transitions("arm1", "euclid", "mixed-minus-branch", 10, seed=0)
+    assert mixed.metadata["episode_policies"].count("noisy-expert-minus-branch") == 4
+
+
 def test_a_saturated_run_warns_once_and_says_so_in_its_summary(make_dataset, tmp_path, capsys):
     """Trivially separable domains inside a real run: a target buffer of the source's own
     transitions with next velocities shifted by 5 rad/s, and classifiers trained on it."""

@@ -19,6 +19,7 @@ SPEC_IDS = ["h1", "h2", "v1", "v10", "v2", "v3", "v4", "v5a", "v5b", "v6", "v7",
 GAPS = {"broken": "arm1-broken", "friction": "arm1-friction", "stop": "arm1-stop"}
 DYN_IDS = [f"dyn-{g}{t}" for g in GAPS for t in ("", "-task")]
 BUDGET_IDS = [f"budget-{r}" for r in ("dyn-broken", "dyn-friction", "dyn-stop", "v1", "v5a")]
+ABLATION_IDS = ["ablation-dyn-stop", "ablation-dyn-stop-any-branch"]
 
 GOOD = {
     "id": "tiny",
@@ -46,7 +47,7 @@ def write(tmp_path: Path, data: dict, name: str = "tiny") -> Path:
 
 
 def test_shipped_recipes_cover_spec_and_validate():
-    assert list_recipes() == sorted(SPEC_IDS + DYN_IDS + BUDGET_IDS)
+    assert list_recipes() == sorted(SPEC_IDS + DYN_IDS + BUDGET_IDS + ABLATION_IDS)
     for name in SPEC_IDS:
         loaded = load_recipe(name)
         r = loaded.recipe
@@ -70,9 +71,11 @@ def test_shipped_recipes_cover_spec_and_validate():
 def test_dynamics_gap_recipes_follow_the_convention(name):
     loaded = load_recipe(name)
     vid = name.replace("-", "_")
-    assert {f"{vid}_low_r_algo", f"{vid}_low_r_no_dyn", f"{vid}_low_r_online",
-            f"{vid}_low_r_online_no_dyn", "target",
-            "target_high_r", "source"} == set(loaded.configs)
+    convention = {f"{vid}_low_r_algo", f"{vid}_low_r_no_dyn", f"{vid}_low_r_online",
+                  f"{vid}_low_r_online_no_dyn", "target", "target_high_r", "source"}
+    # the stop recipes ship learner changes, so they also carry DARC's plain setting
+    plain = {f"{vid}_low_r_plain"} if name.startswith("dyn-stop") else set()
+    assert convention | plain == set(loaded.configs)
     algo = loaded.configs[f"{vid}_low_r_algo"]
     gap = name.split("-")[1]
     assert (algo.robot, algo.task) == (GAPS[gap], "manhattan" if name.endswith("-task")
@@ -82,6 +85,20 @@ def test_dynamics_gap_recipes_follow_the_convention(name):
     assert loaded.configs[f"{vid}_low_r_online"].source_online
     online_no_dyn = loaded.configs[f"{vid}_low_r_online_no_dyn"]
     assert online_no_dyn.source_online and not online_no_dyn.dynamics_compensation
+    if plain:
+        assert algo.bc_feasibility and algo.classifier_noise == 0.3
+        darc = loaded.configs[f"{vid}_low_r_plain"]
+        assert not darc.bc_feasibility and darc.classifier_noise == 1.0
+
+
+@pytest.mark.parametrize("name", ABLATION_IDS)
+def test_ablation_recipe_changes_one_thing_per_variant(name):
+    loaded = load_recipe(name)
+    plain = loaded.configs["plain"]
+    assert (plain.robot, plain.budget) == ("arm1-stop", 1000)
+    for variant, config in loaded.configs.items():
+        changed = {k for k, v in vars(config).items() if v != vars(plain)[k]}
+        assert len(changed) <= 3, (variant, changed)
 
 
 @pytest.mark.parametrize("name", BUDGET_IDS)

@@ -60,7 +60,8 @@ def test_run_skips_finished_and_runs_the_rest(tmp_path, monkeypatch):
     stored = yaml.safe_load((out / "config.yaml").read_text())
     assert stored == {"seed": 0, **specs["target"].config.resolved()}  # flags round-trip
     assert not runner.run_lock_path(out).exists()  # lock released
-    assert any(ln.startswith("[1/1] target seed 0: score ") for ln in lines), lines
+    assert any(ln.startswith("[1/1] target seed 0: score ") and
+               ln.endswith("| done 1, running 0, failed 0, left 0, ETA 0 s") for ln in lines), lines
     # a second run starts nothing
     launched.clear()
     again = runner.run_recipe(loaded, runs, jobs=2, log=lines.append)
@@ -149,3 +150,28 @@ def test_datasets_collected_once_and_checked(tmp_path):
     meta.write_text(json.dumps({**data, "policy": "expert"}))
     with pytest.raises(RcOfflineError, match="policy 'expert' \\(recipe: 'random'\\)"):
         runner.ensure_datasets(other, {str(path)}, tmp_path / "datasets", lines.append)
+
+
+def test_progress_counts_eta_and_final_table(tmp_path):
+    loaded = tiny(tmp_path, variants={v: {"baseline": "target"} for v in ("a", "b", "c", "d")})
+    a, b, c, _ = loaded.expand(tmp_path / "runs")
+    lines: list[str] = []
+    progress = runner.Progress(total=4, slots=2, log=lines.append)
+    assert progress.eta(4) == "n/a"  # nothing finished yet: no estimate
+    ok = runner.RunResult(a, True, 30.0, {"final_score": 51.25, "final_success": 0.5,
+                                          "target_steps_used": 20})
+    progress.finished(ok, running=2, left=1)  # 3 left, 2 at a time: 2 rounds of 30 s
+    assert lines[-1].endswith("| done 1, running 2, failed 0, left 1, ETA 60 s"), lines
+    failed = runner.RunResult(b, False, 5.0, error="exit 2: rc-offline transfer: error: x",
+                              attempts=2)
+    progress.finished(failed, running=1, left=0)
+    assert "FAILED after 5 s, attempt 2 (exit 2: rc-offline transfer: error: x)" in lines[-1]
+    assert lines[-1].endswith("| done 1, running 1, failed 1, left 0, ETA 30 s"), lines
+    progress.finished(runner.RunResult(c, True, 270.0, {"final_score": 1.0}), 0, 0)
+    assert progress.eta(11) == "15 min"  # 6 rounds x the mean 150 s of the runs done
+    table = runner.results_table(progress.results).splitlines()
+    assert table[0].split() == ["run", "status", "score", "success", "target", "steps",
+                                "wall", "s", "attempts"]
+    assert table[1].split() == ["tiny/a/seed0", "ok", "51.2", "0.50", "20", "30", "1"]
+    assert table[2].split() == ["tiny/b/seed0", "FAILED", "-", "-", "-", "5", "2"]
+    assert table[-1] == "tiny/b/seed0: exit 2: rc-offline transfer: error: x"

@@ -197,3 +197,19 @@ def test_kill_between_checkpoint_files_resumes_consistently(source, uninterrupte
     pd.testing.assert_frame_equal(_metrics(out), _metrics(uninterrupted), check_exact=True)
     final = load_file(str(out / "checkpoint.safetensors"))
     assert final["target_buffer.obs"].shape[0] == BUDGET
+
+
+def test_killed_after_the_final_checkpoint_resumes_to_the_finished_summary(uninterrupted,
+                                                                           tmp_path):
+    """A run killed after its last checkpoint but before ``summary.json`` resumes with no
+    update left to run; its summary still carries the final evaluation."""
+    import shutil
+
+    partial = tmp_path / "run.partial"
+    shutil.copytree(uninterrupted, partial)
+    (partial / "summary.json").unlink()
+    assert main(["transfer", "--resume", str(partial), "--quiet"]) == 0
+    resumed = json.loads((tmp_path / "run" / "summary.json").read_text())
+    whole = json.loads((uninterrupted / "summary.json").read_text())
+    for key in ("final_return", "final_score", "final_success", "target_steps_used"):
+        assert resumed[key] == whole[key] and resumed[key] is not None, key

@@ -75,7 +75,8 @@ class DatasetSource:
     episodes: int
     frames: int
     fps: int
-    metadata: dict  # meta/rc_offline.json
+    metadata: dict  # meta/rc_offline.json (or, without one, what the caller named)
+    cards_given: bool = False  # the cards came from the caller, not from the dataset
 
 
 @dataclasses.dataclass
@@ -175,8 +176,9 @@ def resolve_root(path_or_repo_id: str | Path) -> Path:
                          "collect or give the path of a LeRobot dataset")
 
 
-def read_info(root: Path) -> dict:
-    """``meta/info.json`` of a LeRobot v3.0 dataset, checked for version and features."""
+def read_info(root: Path, *, rc_features: bool = True) -> dict:
+    """``meta/info.json`` of a LeRobot v3.0 dataset, checked for version and (unless
+    ``rc_features=False``, for a dataset rc-offline did not write) rc-offline's features."""
     info_path = root / INFO_PATH
     if not info_path.exists():
         if not (root / "meta").is_dir():
@@ -201,6 +203,14 @@ def read_info(root: Path) -> dict:
     if not isinstance(features, dict):
         raise RcOfflineError(f"{info_path}: field 'features' must be a mapping of feature "
                              f"name to dtype and shape, got {type(features).__name__}")
+    info["features"] = features  # {} where absent, so readers can index it
+    if rc_features:
+        check_features(info_path, features)
+    return info
+
+
+def check_features(info_path: Path, features: dict) -> None:
+    """Every feature of an rc-offline dataset, with its dtype and shape."""
     expected = {k: (v["dtype"], tuple(v["shape"])) for k, v in dataset_features().items()}
     expected.update(_EXTRA_COLUMNS)
     for key, (dtype, shape) in expected.items():
@@ -217,7 +227,6 @@ def read_info(root: Path) -> dict:
         if got != (dtype, shape):
             raise RcOfflineError(f"{info_path}: feature {key!r} is {got[0]} of shape "
                                  f"{list(got[1])}, expected {dtype} of shape {list(shape)}")
-    return info
 
 
 def _check_layout(root: Path, info: dict, names: Sequence[str] | None) -> None:
@@ -235,7 +244,9 @@ def _check_layout(root: Path, info: dict, names: Sequence[str] | None) -> None:
                              "the observation layout")
 
 
-def _read_columns(root: Path, info: dict) -> dict[str, np.ndarray]:
+def read_columns(root: Path, info: dict, wanted: Sequence[str] | None = None
+                 ) -> dict[str, np.ndarray]:
+    """The columns ``wanted`` (default: all of rc-offline's) of every data file, joined."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -243,7 +254,7 @@ def _read_columns(root: Path, info: dict) -> dict[str, np.ndarray]:
     if not files:
         raise RcOfflineError(f"{root}/data: no parquet files; the dataset is incomplete, "
                              "re-collect or re-download it")
-    wanted = list(COLUMNS.values())
+    wanted = list(COLUMNS.values()) if wanted is None else list(wanted)
     parts: dict[str, list[np.ndarray]] = {c: [] for c in wanted}
     for f in files:
         try:
@@ -291,9 +302,8 @@ def _column_array(path: Path, name: str, col, feature: dict) -> np.ndarray:
     return arr
 
 
-def _source(root: Path, info: dict, n: int) -> DatasetSource:
+def _source(root: Path, info: dict, n: int, meta: dict) -> DatasetSource:
     meta_path = root / RC_META_PATH
-    meta = read_rc_metadata(root)
     try:
         robot = robot_from_dict(meta["robot"], f"{meta_path}: robot")
         task = task_from_dict(meta["task"], f"{meta_path}: task")
@@ -311,31 +321,52 @@ def _source(root: Path, info: dict, n: int) -> DatasetSource:
                          frames=n, fps=counts["fps"], metadata=meta)
 
 
-def _load_one(root: Path, observation_names: Sequence[str] | None
-              ) -> tuple[DatasetSource, dict[str, np.ndarray]]:
-    info = read_info(root)
-    _check_layout(root, info, observation_names)
-    cols = _read_columns(root, info)
+def check_frames(root: Path, info: dict, cols: dict[str, np.ndarray]) -> int:
+    """The number of frames, checked against ``total_frames``; NaN/inf refused."""
     n = len(cols["observation.state"])
     if n != info.get("total_frames"):
         raise RcOfflineError(f"{root / INFO_PATH}: total_frames is {info.get('total_frames')} "
                              f"but the data files hold {n} frames; re-download the dataset")
     for c in ("observation.state", "action", "next.observation.state", "next.reward"):
+        if c not in cols:
+            continue
         finite = np.isfinite(cols[c])
         if not finite.all():
             frame = int(np.flatnonzero(~finite.reshape(n, -1).all(1))[0])
             raise RcOfflineError(f"{root}: column {c!r} holds NaN or inf (first at frame "
                                  f"{frame}); drop those episodes or re-collect the dataset")
-    return _source(root, info, n), cols
+    return n
+
+
+def _load_one(root: Path, observation_names: Sequence[str] | None,
+              cards: tuple[RobotCard, TaskCard] | None
+              ) -> tuple[DatasetSource, dict[str, np.ndarray]]:
+    info = read_info(root, rc_features=False)
+    meta = read_rc_metadata(root, missing_ok=True)
+    if meta is None or meta.get("annotated"):
+        # not written by rc-offline: cards from the caller or from rc-offline annotate,
+        # next states from the next frame where the dataset has none (LeRobot's convention)
+        from rc_offline.data.foreign import load_foreign
+
+        return load_foreign(root, info, meta, cards)
+    check_features(root / INFO_PATH, info["features"])
+    _check_layout(root, info, observation_names)
+    cols = read_columns(root, info)
+    n = check_frames(root, info, cols)
+    return _source(root, info, n, meta), cols
 
 
 def load_dataset(path_or_repo_id: str | Path | Sequence[str | Path], *,
                  observation_names: Sequence[str] | None = OBSERVATION_NAMES,
-                 device: str | torch.device = "cpu") -> TransitionBuffer:
+                 device: str | torch.device = "cpu",
+                 cards: tuple[RobotCard, TaskCard] | None = None) -> TransitionBuffer:
     """Load one dataset, or several (a list), into a :class:`TransitionBuffer`.
 
-    ``observation_names`` is the target's observation layout; every dataset must match it
-    (``None`` skips the check). Errors are one-line :class:`RcOfflineError`.
+    ``observation_names`` is the target's observation layout; every dataset rc-offline
+    wrote must match it (``None`` skips the check). ``cards`` (robot, task) are those of
+    datasets without ``meta/rc_offline.json`` (recorded elsewhere, e.g. with LeRobot's own
+    ``add_frame``); a dataset that has one keeps its own. Errors are one-line
+    :class:`RcOfflineError`.
     """
     items = ([path_or_repo_id] if isinstance(path_or_repo_id, str | Path)
              else list(path_or_repo_id))
@@ -343,7 +374,7 @@ def load_dataset(path_or_repo_id: str | Path | Sequence[str | Path], *,
         raise RcOfflineError("no dataset given; pass a dataset directory or USER/NAME")
     sources, columns = [], []
     for item in items:
-        source, cols = _load_one(resolve_root(item), observation_names)
+        source, cols = _load_one(resolve_root(item), observation_names, cards)
         sources.append(source)
         columns.append(cols)
     robots = list(dict.fromkeys(s.robot.name for s in sources))

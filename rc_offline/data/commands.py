@@ -1,4 +1,4 @@
-"""Data subcommands: collect, export, import, push, pull, datasets."""
+"""Data subcommands: collect, annotate, export, import, push, pull, datasets."""
 
 from __future__ import annotations
 
@@ -12,16 +12,45 @@ from pathlib import Path
 from rc_offline.errors import RcOfflineError
 
 
-def _rollout_transitions(**kwargs):
-    """``rc_offline.envs.rollout.rollout_transitions``, imported when collect runs."""
+def _rollout_module():
     try:
-        from rc_offline.envs.rollout import rollout_transitions
+        from rc_offline.envs import rollout
     except ModuleNotFoundError as err:
         if err.name != "rc_offline.envs.rollout":
             raise
         raise RcOfflineError("rc_offline.envs.rollout is not installed in this checkout; "
                              "collect needs it to run policies") from None
-    return rollout_transitions(**kwargs)
+    return rollout
+
+
+def _rollout_transitions(**kwargs):
+    """``rc_offline.envs.rollout.rollout_transitions``, imported when collect runs."""
+    return _rollout_module().rollout_transitions(**kwargs)
+
+
+def _rollout_with_poses(**kwargs):
+    """``rollout_with_poses``: the same transitions plus the joint positions that camera
+    views are rendered from."""
+    return _rollout_module().rollout_with_poses(**kwargs)
+
+
+def _camera_renderer(args: argparse.Namespace):
+    """The renderer of ``--camera``, made before the rollout so a machine that cannot render
+    fails in a second, not after it; None for state-only collection, which never imports
+    the rendering code or creates a GL context."""
+    if not args.camera:
+        if args.camera_size is not None:
+            raise RcOfflineError("--camera-size: give the cameras too, e.g. --camera top")
+        return None
+    from rc_offline.envs.render import PoseRenderer, check_cameras, check_image_size, use_egl
+
+    cameras = check_cameras(args.camera)
+    size = check_image_size(128 if args.camera_size is None else args.camera_size)
+    use_egl()  # before collect's first `import mujoco`
+    from rc_offline.cards import load_task
+
+    return PoseRenderer(args.robot, cameras, size,
+                        goal_radius=load_task(args.task).success_threshold)
 
 
 def default_name(robot: str, task: str, policy: str) -> str:
@@ -58,20 +87,32 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
         check_repo_id(repo_id)
     start = time.perf_counter()
+    renderer = None
     try:
         with writer_lock(out), sigterm_as_interrupt():
             check_free(out, args.overwrite)  # before the rollout, not after it
+            renderer = _camera_renderer(args)
             with _progress_bar(args.episodes, "collect") as bar:
-                transitions = _rollout_transitions(
-                    robot=args.robot, task=args.task, policy=args.policy,
-                    episodes=args.episodes, seed=args.seed, batch=args.batch,
-                    progress=bar.update)
+                rollout = dict(robot=args.robot, task=args.task, policy=args.policy,
+                               episodes=args.episodes, seed=args.seed, batch=args.batch,
+                               progress=bar.update)
+                if renderer is None:
+                    transitions, frames = _rollout_transitions(**rollout), None
+                else:
+                    from rc_offline.envs.render import DatasetFrames
+
+                    transitions, qpos = _rollout_with_poses(**rollout)
+                    frames = DatasetFrames(renderer, qpos)
             with _progress_bar(transitions.num_episodes, "write") as bar:
                 path = write_dataset(transitions, out, repo_id=repo_id,
-                                     overwrite=args.overwrite, progress=bar.update)
+                                     overwrite=args.overwrite, progress=bar.update,
+                                     frames=frames)
     except KeyboardInterrupt:
         print(f"rc-offline collect: interrupted; no dataset written to {out}", file=sys.stderr)
         return 130
+    finally:
+        if renderer is not None:
+            renderer.close()
     elapsed = time.perf_counter() - start
     returns = transitions.episode_returns()
     print(f"collected {transitions.num_episodes} episodes, {len(transitions)} frames "
@@ -81,23 +122,77 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cards(robot: str | None, task: str | None, flags: tuple[str, str] = ("--robot", "--task")):
+    """Cards named on the command line (None where not given); errors name the flag."""
+    from rc_offline.cards import load_robot, load_task
+
+    out = []
+    for flag, value, load in ((flags[0], robot, load_robot), (flags[1], task, load_task)):
+        try:
+            out.append(None if value is None else load(value))
+        except RcOfflineError as err:
+            raise RcOfflineError(f"{flag}: {err}") from None
+    return out[0], out[1]
+
+
+def cmd_annotate(args: argparse.Namespace) -> int:
+    from rc_offline.data.foreign import annotate
+
+    robot, task = _cards(args.robot, args.task)
+    try:
+        path = annotate(args.dataset, robot, task, overwrite=args.overwrite)
+    except KeyboardInterrupt:
+        print(f"rc-offline annotate: interrupted; {args.dataset} unchanged", file=sys.stderr)
+        return 130
+    print(f"wrote robot {robot.name!r} and task {task.name!r} into {path}")
+    return 0
+
+
 def cmd_export(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    if args.format == "minari":
+        from rc_offline.data.minari_io import export_minari
+
+        out = export_minari(args.dataset, args.out, overwrite=args.overwrite)
+        print(f"exported {args.dataset} to Minari dataset {args.out} in {out} "
+              f"({time.perf_counter() - start:.1f} s)")
+        return 0
     from rc_offline.data.mcap_io import export_mcap
 
-    start = time.perf_counter()
     out = export_mcap(args.dataset, args.out, overwrite=args.overwrite)
     print(f"exported {args.dataset} to {out} ({out.stat().st_size / 1e6:.1f} MB, "
           f"{time.perf_counter() - start:.1f} s)")
     return 0
 
 
+def import_format(path: str) -> str:
+    """``mcap`` for a ``.mcap`` file, else ``minari`` (a Minari dataset id or folder)."""
+    return "mcap" if Path(path).suffix == ".mcap" or Path(path).is_file() else "minari"
+
+
 def cmd_import(args: argparse.Namespace) -> int:
     from rc_offline.data.buffer import DATASETS_DIR
-    from rc_offline.data.mcap_io import import_mcap
 
-    out = Path(args.out or DATASETS_DIR / Path(args.input).stem)
+    fmt = args.format or import_format(args.input)
+    if fmt == "mcap" or Path(args.input).is_dir():
+        stem = Path(args.input).stem
+    else:  # a Minari id: mujoco/reacher/expert-v0 -> mujoco-reacher-expert-v0
+        stem = args.input.strip("/").replace("/", "-")
+    out = Path(args.out or DATASETS_DIR / Path(stem).name)
+    if fmt == "mcap" and (args.robot or args.task):
+        raise RcOfflineError("--robot/--task: an MCAP log from rc-offline export carries its "
+                             "cards; drop the flags")
     try:
-        path = import_mcap(args.input, out, repo_id=args.repo_id, overwrite=args.overwrite)
+        if fmt == "minari":
+            from rc_offline.data.minari_io import import_minari
+
+            robot, task = _cards(args.robot, args.task)
+            path = import_minari(args.input, out, robot=robot, task=task,
+                                 repo_id=args.repo_id, overwrite=args.overwrite)
+        else:
+            from rc_offline.data.mcap_io import import_mcap
+
+            path = import_mcap(args.input, out, repo_id=args.repo_id, overwrite=args.overwrite)
     except KeyboardInterrupt:
         print(f"rc-offline import: interrupted; no dataset written to {out}", file=sys.stderr)
         return 130
@@ -169,25 +264,54 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", default="mixed",
                    help="expert, noisy-expert, mixed, random, human-like, expert-any-branch, "
                    "noisy-expert-any-branch, mixed-any-branch (experts that reach with either "
-                   "elbow branch) or checkpoint:PATH")
+                   "elbow branch), the same with -minus-branch (either branch, the minus one "
+                   "in 65%% of episodes; -minus-branch-80: 80%%) or checkpoint:PATH")
     p.add_argument("--episodes", type=int, default=1000, help="episodes to collect (1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of resets and policy noise (0)")
     p.add_argument("--batch", type=int, default=64, help="worlds stepped together (64)")
     p.add_argument("--out", default=None,
                    help="output directory (datasets/ROBOT-TASK-POLICY)")
     p.add_argument("--repo-id", default=None, help="repo id stored in the dataset (local/NAME)")
+    p.add_argument("--camera", nargs="+", default=None, metavar="NAME",
+                   help="render these cameras of the MJCF (top, side) headless and store them "
+                   "as LeRobot video features observation.images.NAME (state only)")
+    p.add_argument("--camera-size", type=int, default=None, metavar="PIXELS",
+                   help="square image size of --camera, even, 16-512 (128)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(handler=cmd_collect)
 
-    p = sub.add_parser("export", help="export a dataset to MCAP")
+    p = sub.add_parser("annotate", help="write robot and task cards into a dataset recorded "
+                       "elsewhere", description="Write the robot and task cards into a LeRobot "
+                       "v3.0 dataset that rc-offline did not write (meta/rc_offline.json), "
+                       "after checking its features fit them, so it serves as a source "
+                       "without --source-robot/--source-task.")
     p.add_argument("dataset", help="dataset directory or local USER/NAME")
-    p.add_argument("--format", choices=["mcap"], default="mcap", help="output format (mcap)")
-    p.add_argument("out", help="output file, e.g. run.mcap")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    p.add_argument("--robot", required=True, help="robot card name or YAML path")
+    p.add_argument("--task", required=True, help="task card name or YAML path")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace cards written by an earlier annotate")
+    p.set_defaults(handler=cmd_annotate)
+
+    p = sub.add_parser("export", help="export a dataset to MCAP or Minari")
+    p.add_argument("dataset", help="dataset directory or local USER/NAME")
+    p.add_argument("--format", choices=["mcap", "minari"], default="mcap",
+                   help="mcap (a file) or minari (a dataset under $MINARI_DATASETS_PATH, "
+                   "else ~/.minari/datasets) (mcap)")
+    p.add_argument("out", help="output file, e.g. run.mcap; for minari the dataset id, "
+                   "e.g. rc-offline/arm1-euclid-mixed-v0")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(handler=cmd_export)
 
-    p = sub.add_parser("import", help="import an MCAP log (from rc-offline export) as a dataset")
-    p.add_argument("input", help="input .mcap file")
+    p = sub.add_parser("import", help="import an MCAP log or a local Minari dataset",
+                       description="Write an MCAP log from rc-offline export, or a local "
+                       "Minari dataset (an id under $MINARI_DATASETS_PATH or a folder; never "
+                       "downloaded), as a LeRobot v3.0 dataset.")
+    p.add_argument("input", help="input .mcap file, Minari dataset id or Minari dataset folder")
+    p.add_argument("--format", choices=["mcap", "minari"], default=None,
+                   help="input format (mcap for a file, else minari)")
+    p.add_argument("--robot", default=None, help="minari: robot card of a dataset rc-offline "
+                   "did not export (Gymnasium Reacher-v5 ones are known)")
+    p.add_argument("--task", default=None, help="minari: task card of such a dataset")
     p.add_argument("--out", default=None, help="output dataset directory (datasets/STEM)")
     p.add_argument("--repo-id", default=None, help="repo id stored in the dataset (local/NAME)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")

@@ -10,6 +10,12 @@ file as one Arrow table with exactly the schema lerobot derives from the feature
 (``get_hf_features_from_features``). ``writer="lerobot"`` keeps the plain
 ``add_frame``/``save_episode`` path; a test checks both give the same files.
 
+Camera views (``collect --camera``) are LeRobot video features ``observation.images.NAME``;
+they go through LeRobot's own recording path (``add_frame``/``save_episode``) with its
+streaming encoder (frames are encoded in a thread as they are added, no PNGs on disk), so
+``LeRobotDataset`` decodes them and its visualizer shows them. The frames come from a
+:class:`FrameSource` (``rc_offline.envs.render.DatasetFrames``) one at a time.
+
 Atomicity: everything is written into ``.NAME.partial-PID`` beside the destination and
 renamed at the end; a lock file ``.NAME.lock`` keeps a second writer out.
 """
@@ -25,7 +31,7 @@ import signal
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -50,6 +56,30 @@ RC_META_FORMAT = "rc-offline-dataset/1"
 OBSERVATION_NAMES = ["cos_q0", "cos_q1", "sin_q0", "sin_q1", "goal_x", "goal_y", "qd0", "qd1",
                      "tip_minus_goal_x", "tip_minus_goal_y"]
 ACTION_NAMES = ["torque0", "torque1"]
+
+IMAGE_PREFIX = "observation.images."
+# h264 (libx264, "ultrafast"): encodes 128x128 frames several times faster than LeRobot's
+# default libsvtav1 on these CPUs and plays in every browser; keyframes every 2 frames
+# (LeRobot's default GOP) keep random access cheap for training loaders.
+VIDEO_CODEC = "h264"
+VIDEO_PRESET = "ultrafast"
+
+
+class FrameSource(Protocol):
+    """Camera images of a dataset's frames: ``frame(i)`` -> ``{camera: (size, size, 3) uint8}``
+    for transition ``i`` (its ``observation.state``)."""
+
+    cameras: tuple[str, ...]
+    size: int
+
+    def frame(self, i: int) -> dict[str, np.ndarray]: ...
+
+
+def image_features(cameras: tuple[str, ...], size: int) -> dict[str, dict]:
+    """LeRobot video features of the named cameras (square RGB images)."""
+    return {f"{IMAGE_PREFIX}{name}": {"dtype": "video", "shape": (size, size, 3),
+                                      "names": ["height", "width", "channels"]}
+            for name in cameras}
 
 
 def dataset_features() -> dict[str, dict]:
@@ -258,6 +288,9 @@ def card_description(meta: dict) -> str:
         f"- **Return:** mean {meta['return_mean']:.3f}, std {meta['return_std']:.3f}, "
         f"min {meta['return_min']:.3f}, max {meta['return_max']:.3f}",
         f"- **rc-offline version:** {meta.get('rc_offline_version')}",
+        *([f"- **Cameras:** {', '.join(meta['cameras']['names'])} "
+           f"({meta['cameras']['size']}x{meta['cameras']['size']} {VIDEO_CODEC} video, goal "
+           "marked by a disc of the task's success radius)"] if meta.get("cameras") else []),
         "",
         "The robot card, task card, behaviour policy and seed are in "
         f"[{RC_META_PATH}]({RC_META_PATH}).",
@@ -281,16 +314,25 @@ def dataset_card(info: Any, meta: dict, repo_id: str):
                                        repo_id=repo_id, dataset_description=card_description(meta))
 
 
-def read_rc_metadata(root: Path) -> dict:
+def read_rc_metadata(root: Path, *, missing_ok: bool = False) -> dict | None:
+    """``meta/rc_offline.json``; ``None`` where it is missing and ``missing_ok``."""
     path = Path(root) / RC_META_PATH
     try:
-        return json.loads(path.read_text())
+        meta = json.loads(path.read_text())
     except FileNotFoundError:
-        raise RcOfflineError(f"{path}: missing, so the robot and task cards are unknown; write "
-                             "datasets with rc-offline collect or import") from None
+        if missing_ok:
+            return None
+        raise RcOfflineError(
+            f"{path}: missing, so the robot and task cards are unknown; name them "
+            f"(transfer --source-robot CARD --source-task CARD) or write them in with "
+            f"rc-offline annotate {root} --robot CARD --task CARD") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise RcOfflineError(f"{path}: unreadable ({err.__class__.__name__}); rewrite the "
                              "dataset") from None
+    if not isinstance(meta, dict):
+        raise RcOfflineError(f"{path}: expected a JSON object, got {type(meta).__name__}; "
+                             "rewrite it with rc-offline annotate --overwrite")
+    return meta
 
 
 # ---------------------------------------------------------------------------------------
@@ -387,8 +429,10 @@ def _write_bulk(ds, t: Transitions, bounds: np.ndarray, task_text: str,
 
 
 def _write_per_frame(ds, t: Transitions, bounds: np.ndarray, task_text: str,
-                     progress: Callable[[int], None] | None) -> None:
-    """LeRobot's recording path: add_frame per frame, save_episode per episode (~1 ms/frame)."""
+                     progress: Callable[[int], None] | None,
+                     frames: FrameSource | None = None) -> None:
+    """LeRobot's recording path: add_frame per frame, save_episode per episode (~1 ms/frame);
+    camera images from ``frames`` join each frame as it is added."""
     obs = np.asarray(t.observation, np.float32)
     act = np.asarray(t.action, np.float32)
     nxt = np.asarray(t.next_observation, np.float32)
@@ -396,10 +440,13 @@ def _write_per_frame(ds, t: Transitions, bounds: np.ndarray, task_text: str,
     done, trunc = np.asarray(t.done, bool), np.asarray(t.truncated, bool)
     for e in range(bounds.size - 1):
         for i in range(int(bounds[e]), int(bounds[e + 1])):
-            ds.add_frame({"observation.state": obs[i], "action": act[i],
-                          "next.observation.state": nxt[i], "next.reward": rew[i:i + 1],
-                          "next.done": done[i:i + 1], "next.truncated": trunc[i:i + 1],
-                          "task": task_text})
+            frame = {"observation.state": obs[i], "action": act[i],
+                     "next.observation.state": nxt[i], "next.reward": rew[i:i + 1],
+                     "next.done": done[i:i + 1], "next.truncated": trunc[i:i + 1],
+                     "task": task_text}
+            if frames is not None:
+                frame.update({IMAGE_PREFIX + k: v for k, v in frames.frame(i).items()})
+            ds.add_frame(frame)
         ds.save_episode()
         if progress is not None:
             progress(1)
@@ -407,14 +454,16 @@ def _write_per_frame(ds, t: Transitions, bounds: np.ndarray, task_text: str,
 
 def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | None = None,
                   task_text: str | None = None, overwrite: bool = False, *,
-                  writer: str = "bulk", progress: Callable[[int], None] | None = None) -> Path:
+                  writer: str = "bulk", progress: Callable[[int], None] | None = None,
+                  frames: FrameSource | None = None) -> Path:
     """Write ``transitions`` as a LeRobot v3.0 dataset at ``out_dir``; returns the path.
 
     ``task_text`` defaults to the task card's description. ``writer`` is ``"bulk"`` (whole
     columns, fast) or ``"lerobot"`` (lerobot's per-frame ``add_frame``/``save_episode``).
     ``progress(k)`` is called as episodes are stored. Nothing appears at ``out_dir`` unless
     the whole dataset was written; an interrupted write (KeyboardInterrupt, SIGTERM, error)
-    removes its partial files and re-raises.
+    removes its partial files and re-raises. ``frames`` adds its cameras as video features
+    (written through LeRobot's recording path whatever ``writer`` says).
     """
     from rc_offline.data._lerobot import quiet_lerobot
 
@@ -438,17 +487,17 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
         ds = None
         try:
             quiet_lerobot()
-            from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-            ds = LeRobotDataset.create(repo_id, fps=fps, features=dataset_features(), root=tmp,
-                                       robot_type=robot.name, use_videos=False)
-            if writer == "bulk":
+            ds = _create(repo_id, fps, tmp, robot.name, frames, int(np.diff(bounds).max()))
+            if writer == "bulk" and frames is None:
                 _write_bulk(ds, transitions, bounds, task_text, progress)
             else:
-                _write_per_frame(ds, transitions, bounds, task_text, progress)
+                _write_per_frame(ds, transitions, bounds, task_text, progress, frames)
             ds.finalize()
             _stable_stats(tmp, ds.meta.features)
             meta = rc_metadata(transitions, robot, task, task_text)
+            if frames is not None:
+                meta["cameras"] = {"names": list(frames.cameras), "size": frames.size,
+                                   "codec": VIDEO_CODEC}
             (tmp / RC_META_PATH).write_text(json.dumps(meta, indent=2) + "\n")
             dataset_card(ds.meta.info, meta, repo_id).save(tmp / "README.md")
             _replace(tmp, out_dir)
@@ -459,6 +508,29 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
             shutil.rmtree(tmp, ignore_errors=True)
             raise
     return out_dir
+
+
+def _create(repo_id: str, fps: int, root: Path, robot_type: str, frames: FrameSource | None,
+            max_episode: int):
+    """``LeRobotDataset.create``: state-only, or with the cameras of ``frames`` as videos."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if frames is None:
+        return LeRobotDataset.create(repo_id, fps=fps, features=dataset_features(), root=root,
+                                     robot_type=robot_type, use_videos=False)
+    import av
+    from lerobot.configs.video import RGBEncoderConfig
+
+    # LeRobot's encoder threads hand FFmpeg's log back to its own stderr printer, which
+    # would print x264's statistics for every episode
+    av.logging.set_libav_level(av.logging.ERROR)
+    features = {**dataset_features(), **image_features(frames.cameras, frames.size)}
+    # the encoder queue holds a whole episode: LeRobot drops frames when its queue is full
+    return LeRobotDataset.create(
+        repo_id, fps=fps, features=features, root=root, robot_type=robot_type,
+        use_videos=True, streaming_encoding=True, encoder_queue_maxsize=max_episode + 1,
+        encoder_threads=1, rgb_encoder=RGBEncoderConfig(vcodec=VIDEO_CODEC,
+                                                        preset=VIDEO_PRESET))
 
 
 def _stable_stats(root: Path, features: dict) -> None:

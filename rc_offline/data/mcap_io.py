@@ -10,6 +10,11 @@ One channel per stream, JSON-schema encoded messages (``jsonschema``/``json``):
 - ``/rc_offline/goal``        the goal (x, y), logged when it changes (episode start)
 - ``/rc_offline/episode``     episode markers: ``start`` and ``end`` (length, return)
 
+Next to them, Foxglove's well-known protobuf schemas (:mod:`rc_offline.data.foxglove`):
+``/rc_offline/transforms`` (FrameTransforms of every body from forward kinematics) and
+``/rc_offline/scene`` (SceneUpdate: the goal, the links), so the arm replays in 3D; import
+ignores them.
+
 Every frame message carries ``episode_index``, ``frame_index`` and ``timestamp``. Log times
 are the dataset timestamps laid end to end: episode e starts where episode e-1 ended, so
 ``log_time = (first frame of e + round(timestamp * fps)) * 1e9 / fps`` in ns. The dataset's
@@ -71,6 +76,7 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
     """Write ``dataset`` (a directory or local repo id) to the MCAP file ``out``."""
     from mcap.writer import CompressionType, Writer
 
+    from rc_offline.data import foxglove
     from rc_offline.data.buffer import load_dataset
 
     out = Path(out)
@@ -119,6 +125,9 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
                                              data=json.dumps(schema).encode())
                 channels[name] = writer.register_channel(topic=f"{PREFIX}/{name}",
                                                          message_encoding="json", schema_id=sid)
+            fox = foxglove.register(writer)
+            kinematics = foxglove.ArmKinematics(source.robot)
+            goal_radius = source.task.success_threshold
             writer.add_metadata(METADATA_NAME, {
                 "rc_offline.json": json.dumps(meta), "fps": str(fps),
                 "robot_type": source.robot.name, "format": "rc-offline-mcap/1"})
@@ -127,6 +136,11 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
                 writer.add_message(channels[channel], log_time=t, publish_time=t,
                                    data=dumps(body).encode(), sequence=seq)
 
+            def emit_fox(channel: str, t: int, data: bytes, seq: int) -> None:
+                writer.add_message(fox[channel], log_time=t, publish_time=t, data=data,
+                                   sequence=seq)
+
+            emit_fox("scene", log_l[0], foxglove.links_message(log_l[0], source.robot), 0)
             goal = None
             for e in range(starts.size):
                 lo, hi = int(bounds[e]), int(bounds[e + 1])
@@ -138,6 +152,9 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
                     if goal != obs_l[i][4:6]:
                         goal = obs_l[i][4:6]
                         emit("goal", t, {**head, "goal": goal}, i)
+                        emit_fox("scene", t, foxglove.goal_message(t, goal, goal_radius), i + 1)
+                    emit_fox("transforms", t, foxglove.transforms_message(
+                        t, *kinematics.poses(obs[i])), i)
                     emit("state", t, {**head, "state": obs_l[i]}, i)
                     emit("action", t, {**head, "action": act_l[i]}, i)
                     emit("next_state", t, {**head, "next_state": nxt_l[i]}, i)
@@ -190,7 +207,8 @@ def read_mcap(path: str | Path):
     except FileNotFoundError:
         raise RcOfflineError(f"{path}: file not found") from None
     except (McapError, OSError, ValueError, KeyError, TypeError, IndexError, struct.error,
-            ZstdError, RuntimeError) as err:  # truncated or corrupt records, chunks (lz4)
+            ZstdError, RuntimeError, OverflowError) as err:  # truncated or corrupt records, chunks
+        # (lz4), record lengths past any size (OverflowError)
         raise RcOfflineError(f"{path}: not a readable rc-offline MCAP file "
                              f"({err.__class__.__name__}: {str(err)[:80]})") from None
     if meta is None:

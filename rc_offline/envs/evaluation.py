@@ -136,3 +136,19 @@ class ActorPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self._act(obs, deterministic=self.deterministic)
+
+
+def evaluation_poses(policy: Policy, robot: str | RobotCard, task: str | TaskCard,
+                     episodes: int) -> np.ndarray:
+    """qpos (episodes, T + 1, nq) of ``policy`` on the first ``episodes`` evaluation episodes
+    (the same seeds as :func:`evaluate`), start and final states included: what a policy
+    video replays. Nothing is buffered or budgeted."""
+    robot, task = load_robot(robot), load_task(task)
+    worlds = BatchedWorlds(robot, task, episodes)
+    obs = worlds.reset(np.arange(EVAL_SEED, EVAL_SEED + episodes))
+    policy.reset(obs, np.random.default_rng(EVAL_SEED))
+    poses = [worlds.qpos()]
+    for _ in range(worlds.episode_steps):
+        obs, _, _, _ = worlds.step(np.clip(policy.act(obs), -1.0, 1.0))
+        poses.append(worlds.qpos())
+    return np.stack(poses, axis=1)

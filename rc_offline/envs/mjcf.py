@@ -15,13 +15,32 @@ from rc_offline.cards import RobotCard
 # Gymnasium's arena is a 0.3 m box; longer arms get a larger one so the walls never touch them.
 _GYM_ARENA = 0.3
 
+# Named cameras of ``robot_mjcf(..., cameras=True)``: a view straight down on the arena and an
+# oblique one from the front edge (the -y side), both framing the whole arena.
+CAMERA_NAMES = ("top", "side")
+_FOVY = 45.0  # MuJoCo's default vertical field of view, degrees
+MAX_IMAGE_SIZE = 512  # offscreen buffer of the camera model; larger renders are refused
+
 
 def _arena_half_size(robot: RobotCard) -> float:
     return max(_GYM_ARENA, round(robot.reach + robot.link_radius + 0.05, 3))
 
 
-def robot_mjcf(robot: RobotCard) -> str:
-    """The MJCF text of ``robot`` with a movable goal ('target') body."""
+def _camera_xml(arena: float) -> str:
+    """The named cameras, placed so the arena (plus a margin) fills the view."""
+    reach = (arena + 0.05) / math.tan(math.radians(_FOVY / 2))
+    d, h = 0.8 * reach, 0.8 * reach  # oblique view: 45 degrees down onto the base
+    return (f'\n    <camera name="top" pos="0 0 {reach:.4f}" xyaxes="1 0 0 0 1 0"/>'
+            f'\n    <camera name="side" pos="0 -{d:.4f} {h:.4f}" xyaxes="1 0 0 0 {h:.4f} {d:.4f}"/>')
+
+
+def robot_mjcf(robot: RobotCard, cameras: bool = False) -> str:
+    """The MJCF text of ``robot`` with a movable goal ('target') body.
+
+    ``cameras`` adds the named cameras of :data:`CAMERA_NAMES` and an offscreen buffer for
+    rendering; they change no dynamics, and without them ``reacher-v5`` stays
+    element-for-element Gymnasium's ``reacher.xml``.
+    """
     l0, l1 = robot.link_lengths
     tip = l1 + robot.fingertip_offset
     r = robot.link_radius
@@ -38,8 +57,11 @@ def robot_mjcf(robot: RobotCard) -> str:
         payload = (f'\n          <geom contype="0" conaffinity="0" name="payload" pos="0 0 0" '
                    f'rgba="0.5 0.5 0.5 1" size="{r!r}" type="sphere" '
                    f'mass="{robot.payload_mass!r}"/>')
+    camera_xml = _camera_xml(a) if cameras else ""
+    visual = (f'\n  <visual><global offwidth="{MAX_IMAGE_SIZE}" offheight="{MAX_IMAGE_SIZE}"/>'
+              '</visual>') if cameras else ""
     return f"""<mujoco model="reacher-{robot.name}">
-  <compiler angle="radian" inertiafromgeom="true"/>
+  <compiler angle="radian" inertiafromgeom="true"/>{visual}
   <default>
     <joint armature="{robot.armature!r}" damping="{robot.damping!r}" limited="true"/>
     <geom contype="0" friction="1 0.1 0.1" rgba="0.7 0.7 0 1"/>
@@ -51,7 +73,7 @@ def robot_mjcf(robot: RobotCard) -> str:
     <geom conaffinity="0" fromto="{a} -{a} .01 {a} {a} .01" name="sideE" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
     <geom conaffinity="0" fromto="-{a} {a} .01 {a} {a} .01" name="sideN" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
     <geom conaffinity="0" fromto="-{a} -{a} .01 -{a} {a} .01" name="sideW" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
-    <geom conaffinity="0" contype="0" fromto="0 0 0 0 0 0.02" name="root" rgba="0.9 0.4 0.6 1" size="{r * 1.1!r}" type="cylinder"/>
+    <geom conaffinity="0" contype="0" fromto="0 0 0 0 0 0.02" name="root" rgba="0.9 0.4 0.6 1" size="{r * 1.1!r}" type="cylinder"/>{camera_xml}
     <body name="body0" pos="0 0 .01">
       <geom fromto="0 0 0 {l0!r} 0 0" name="link0" rgba="0.0 0.4 0.6 1" size="{r!r}" type="capsule" density="{robot.density!r}"/>
       <joint axis="0 0 1" {base_limits}{friction} name="joint0" pos="0 0 0" type="hinge"/>
@@ -77,10 +99,10 @@ def robot_mjcf(robot: RobotCard) -> str:
 """
 
 
-def build_model(robot: RobotCard) -> mujoco.MjModel:
+def build_model(robot: RobotCard, cameras: bool = False) -> mujoco.MjModel:
     """Compile the MJCF of ``robot``; collision detection is switched off when no pair of
     geoms can ever collide (true of every Reacher card), which changes no result."""
-    model = mujoco.MjModel.from_xml_string(robot_mjcf(robot))
+    model = mujoco.MjModel.from_xml_string(robot_mjcf(robot, cameras=cameras))
     if not can_collide(model):
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     return model

@@ -133,17 +133,22 @@ class ExpertPolicy:
     saturating torques are clipped, which the damping term tolerates without overshoot.
     """
 
-    def __init__(self, robot: str | RobotCard, omega: float = 25.0, any_branch: bool = False):
+    def __init__(self, robot: str | RobotCard, omega: float = 25.0, any_branch: bool = False,
+                 minus_share: float = 0.5):
         self.ct = ComputedTorque(load_robot(robot))
         self.kp, self.kd = omega**2, 2.0 * omega
         # any_branch: each episode reaches with an elbow branch drawn at random instead of
-        # the nearer one, so the data shows both ways of reaching every goal
+        # the nearer one, so the data shows both ways of reaching every goal; minus_share is
+        # the chance of the minus branch (a demonstrator's habit)
         self.any_branch = any_branch
+        self.minus_share = minus_share
         self.elbow: np.ndarray | None = None
 
     def reset(self, obs: np.ndarray, rng: np.random.Generator) -> None:
-        if self.any_branch:
+        if self.any_branch and self.minus_share == 0.5:  # kept apart: same draws as before
             self.elbow = rng.choice([-1.0, 1.0], size=len(obs))
+        elif self.any_branch:
+            self.elbow = np.where(rng.random(len(obs)) < self.minus_share, -1.0, 1.0)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         q, qd = joint_state(obs)
@@ -220,16 +225,32 @@ class HumanLikePolicy:
         return np.clip(u + tremor + self.rng.normal(0.0, 0.03, size=u.shape), -1.0, 1.0)
 
 
-BEHAVIOUR_POLICIES = ("expert", "noisy-expert", "mixed", "random", "zero", "human-like",
-                      "expert-any-branch", "noisy-expert-any-branch", "mixed-any-branch")
+# Elbow-branch habits of the experts: suffix -> share of episodes reaching with the minus
+# branch (None: the nearer branch). `-minus-branch` is the data of recipes/dyn-stop.yaml;
+# `-minus-branch-80` that of its seed-0 ablations (recipes/ablation-dyn-stop.yaml).
+BRANCH_SHARES = {"": None, "-any-branch": 0.5, "-minus-branch": 0.65, "-minus-branch-80": 0.8}
+
+
+def _branch_mixture(suffix: str) -> dict[str, float]:
+    return {f"expert{suffix}": 0.4, f"noisy-expert{suffix}": 0.4, "random": 0.2}
+
 
 # `mixed` (the default source data, like D4RL's medium-replay): per episode, this share of
-# each behaviour policy.
-MIXTURE = {"expert": 0.4, "noisy-expert": 0.4, "random": 0.2}
-# `mixed-any-branch`: the same shares with experts that reach with either elbow branch
-MIXTURES = {"mixed": MIXTURE,
-            "mixed-any-branch": {"expert-any-branch": 0.4, "noisy-expert-any-branch": 0.4,
-                                 "random": 0.2}}
+# each behaviour policy; `mixed-any-branch` etc.: the same shares with experts of that habit
+MIXTURE = _branch_mixture("")
+MIXTURES = {f"mixed{suffix}": _branch_mixture(suffix) for suffix in BRANCH_SHARES}
+BEHAVIOUR_POLICIES = ("random", "zero", "human-like",
+                      *(f"{base}{suffix}" for suffix in BRANCH_SHARES
+                        for base in ("expert", "noisy-expert", "mixed")))
+
+
+def _branch_habit(name: str) -> tuple[str, dict]:
+    """``name`` without its branch suffix, and the ExpertPolicy arguments of that habit."""
+    for suffix in sorted(BRANCH_SHARES, key=len, reverse=True):
+        if suffix and name.endswith(suffix):
+            return name.removesuffix(suffix), {"any_branch": True,
+                                               "minus_share": BRANCH_SHARES[suffix]}
+    return name, {}
 
 
 # Candidate closed-loop frequencies for the expert; the best on calibration episodes wins,
@@ -261,14 +282,12 @@ def make_policy(name: str, robot: str | RobotCard, task: str | TaskCard = "eucli
     """A single (non-mixture) behaviour policy by name, built on ``robot``'s own model
     (the expert's gain tuned for ``task``)."""
     robot, task = load_robot(robot), load_task(task)
-    any_branch = name.endswith("-any-branch")
-    base = name.removesuffix("-any-branch") if any_branch else name
+    base, branch_args = _branch_habit(name)
     if base == "expert":
-        return ExpertPolicy(robot, omega=tuned_omega(robot, task), any_branch=any_branch)
+        return ExpertPolicy(robot, omega=tuned_omega(robot, task), **branch_args)
     if base == "noisy-expert":
         policy = NoisyExpertPolicy(robot)
-        policy.expert = ExpertPolicy(robot, omega=tuned_omega(robot, task),
-                                     any_branch=any_branch)
+        policy.expert = ExpertPolicy(robot, omega=tuned_omega(robot, task), **branch_args)
         return policy
     if name == "random":
         return RandomPolicy()

@@ -28,20 +28,30 @@ def mixture_counts(episodes: int, shares: dict[str, float] = MIXTURE) -> dict[st
     return counts
 
 
+_FIELDS = ("observation", "action", "next_observation", "reward", "done", "truncated")
+
+
 def _rollout(worlds: BatchedWorlds, policy: Policy, seeds: np.ndarray,
-             rng: np.random.Generator) -> dict[str, np.ndarray]:
+             rng: np.random.Generator, poses: bool = False) -> dict[str, np.ndarray]:
+    """One batch of episodes; ``poses`` adds ``qpos`` (B, T, nq), the full joint positions
+    at each frame's observation, for rendering camera views afterwards (reading them changes
+    nothing in the simulation)."""
     obs = worlds.reset(seeds)
     policy.reset(obs, rng)
-    steps = []
+    steps, qpos = [], []
     for _ in range(worlds.episode_steps):
+        if poses:
+            qpos.append(worlds.qpos())
         action = np.clip(policy.act(obs), -1.0, 1.0)
         next_obs, reward, terminated, truncated = worlds.step(action)
         steps.append((obs, action, next_obs, reward, terminated, truncated))
         obs = next_obs
     # (T, B, ...) -> (B, T, ...): episode-major order
-    return {name: np.swapaxes(np.stack([s[i] for s in steps]), 0, 1)
-            for i, name in enumerate(("observation", "action", "next_observation", "reward",
-                                      "done", "truncated"))}
+    out = {name: np.swapaxes(np.stack([s[i] for s in steps]), 0, 1)
+           for i, name in enumerate(_FIELDS)}
+    if poses:
+        out["qpos"] = np.swapaxes(np.stack(qpos), 0, 1)
+    return out
 
 
 def rollout_transitions(robot: str, task: str, policy: str | Policy, episodes: int, seed: int = 0,
@@ -52,6 +62,22 @@ def rollout_transitions(robot: str, task: str, policy: str | Policy, episodes: i
     ``policy`` is a behaviour policy name (``mixed`` = :data:`MIXTURE`) or a Policy object.
     ``progress(n)`` is called after every batch of n finished episodes.
     """
+    return _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_name)[0]
+
+
+def rollout_with_poses(robot: str, task: str, policy: str | Policy, episodes: int,
+                       seed: int = 0, batch: int = 64,
+                       progress: Callable[[int], None] | None = None,
+                       policy_name: str | None = None) -> tuple[Transitions, np.ndarray]:
+    """:func:`rollout_transitions` plus each transition's qpos (N, nq) at its observation:
+    the same transitions, bit for bit, and what camera views are rendered from."""
+    transitions, qpos = _rollout_all(robot, task, policy, episodes, seed, batch, progress,
+                                     policy_name, poses=True)
+    return transitions, qpos
+
+
+def _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_name,
+                 poses: bool = False) -> tuple[Transitions, np.ndarray | None]:
     robot_card, task_card = load_robot(robot), load_task(task)
     if isinstance(policy, str) and policy in MIXTURES:
         plan = [(name, n) for name, n in mixture_counts(episodes, MIXTURES[policy]).items()
@@ -65,7 +91,7 @@ def rollout_transitions(robot: str, task: str, policy: str | Policy, episodes: i
             n = min(batch, count - start)
             worlds = BatchedWorlds(robot_card, task_card, n)
             rng = np.random.default_rng([seed, first, 1])
-            chunks.append(_rollout(worlds, pol, episode_seeds(seed, first, n), rng))
+            chunks.append(_rollout(worlds, pol, episode_seeds(seed, first, n), rng, poses))
             labels += [item if isinstance(item, str) else (policy_name or "custom")] * n
             first += n
             if progress is not None:
@@ -75,6 +101,7 @@ def rollout_transitions(robot: str, task: str, policy: str | Policy, episodes: i
     steps = chunks[0]["reward"].shape[1]
     arrays = {k: np.concatenate([c[k] for c in chunks]).reshape(episodes * steps, -1)
               for k in chunks[0]}
+    qpos = arrays.pop("qpos", None)
     for k in ("reward", "done", "truncated"):
         arrays[k] = arrays[k].reshape(-1)
     name = policy if isinstance(policy, str) else (policy_name or "custom")
@@ -89,4 +116,4 @@ def rollout_transitions(robot: str, task: str, policy: str | Policy, episodes: i
     return Transitions(
         episode_index=np.repeat(np.arange(episodes, dtype=np.int64), steps),
         frame_index=np.tile(np.arange(steps, dtype=np.int64), episodes),
-        metadata=metadata, **arrays)
+        metadata=metadata, **arrays), qpos

@@ -159,6 +159,10 @@ class BatchedWorlds:
         truncated = np.full(self.n, self._t >= self.episode_steps)
         return self._obs.copy(), reward, np.zeros(self.n, bool), truncated
 
+    def qpos(self) -> np.ndarray:
+        """Full qpos (joints and goal) of every world, (n, nq): what a camera view replays."""
+        return np.stack([d.qpos for d in self.datas])
+
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Exact qpos[:2], qvel[:2] of every world (observations only hold cos/sin)."""
         return (np.stack([d.qpos[:2] for d in self.datas]),

@@ -11,14 +11,30 @@ from rc_offline.errors import RcOfflineError
 def add_commands(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="run every variant and seed of a recipe (resumable)",
                        description="Run a recipe of SPEC section 6: collects missing source "
-                       "datasets, then runs each variant x seed as its own process into "
-                       "runs/<recipe>/<variant>/seed<k>/. Finished runs are skipped, "
-                       "interrupted ones resumed; a second `run` skips runs that are locked.")
+                       "datasets, then runs each variant x seed as its own process (with "
+                       "--backend ray: its own Ray task) into runs/<recipe>/<variant>/seed<k>/. "
+                       "Finished runs are skipped, interrupted ones resumed; a second `run` "
+                       "skips runs that are locked.")
     r.add_argument("recipe", help="recipe file (recipes/v5a.yaml) or name (v5a)")
     r.add_argument("--seeds", type=int, default=None,
                    help="seeds per variant, 0..N-1 (default: the recipe's, usually 5)")
-    r.add_argument("--jobs", type=int, default=1,
-                   help="runs at a time, one torch thread each (default 1)")
+    r.add_argument("--jobs", type=int, default=None,
+                   help="local backend: runs at a time, one torch thread each (default 1); "
+                   "ray: CPUs of the local Ray instance (default all), or with --address the "
+                   "most runs in flight (default: as many as the cluster takes)")
+    r.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a process per run on this machine (default); ray: a Ray task "
+                   "per run, on a local Ray instance or the cluster at --address (needs "
+                   "pip install 'rc-offline[ray]'; docs/SCALE.md)")
+    r.add_argument("--address", default=None, metavar="auto|HOST:PORT|ray://HOST:PORT",
+                   help="ray backend: the cluster to use (auto: the one `ray start` runs on "
+                   "this machine); default: a local Ray instance started and stopped here. "
+                   "--runs-dir and --datasets-dir (and this working directory) must be on a "
+                   "filesystem every node mounts at the same path")
+    r.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
+                   help="override every run's device (default: the recipe's)")
+    r.add_argument("--gpus-per-run", type=float, default=0.25,
+                   help="ray backend: the fraction of a GPU each cuda run reserves (default 0.25)")
     r.add_argument("--updates", type=int, default=None,
                    help="override every run's SAC updates for a quick look (start_updates, "
                    "eval_every and checkpoint_every scale with it)")
@@ -48,7 +64,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from rc_offline.experiments.recipes import load_recipe
-    from rc_offline.experiments.runner import run_recipe
+    from rc_offline.experiments.runner import results_table, run_recipe
 
     loaded = load_recipe(args.recipe, datasets_dir=args.datasets_dir)
     if args.dry_run:
@@ -60,9 +76,16 @@ def cmd_run(args: argparse.Namespace) -> int:
                   f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}")
         print(f"{loaded.id}: {len(specs)} runs")
         return 0
+    if args.address and args.backend != "ray":
+        raise RcOfflineError("--address names a Ray cluster; add --backend ray")
+    if not 0 < args.gpus_per_run <= 1:
+        raise RcOfflineError(f"--gpus-per-run must be in (0, 1], got {args.gpus_per_run}")
     result = run_recipe(loaded, args.runs_dir, seeds=args.seeds, jobs=args.jobs,
                         updates=args.updates, datasets_dir=args.datasets_dir,
-                        variants=args.variants)
+                        variants=args.variants, backend=args.backend, address=args.address,
+                        device=args.device, gpus_per_run=args.gpus_per_run)
+    if result.results:
+        print(results_table(result.results))
     done = len(result.results) - len(result.failed)
     print(f"{loaded.id}: {done} runs finished now, {result.counts['finished']} were already "
           f"finished, {result.counts['locked']} locked elsewhere, {len(result.failed)} failed")

@@ -36,8 +36,9 @@ class DatasetSpec:
     robot: str = spec("robot card the data was collected on")
     task: str = spec("task card (reward, goals) the data was collected on")
     policy: str = spec("behaviour policy: expert, noisy-expert, mixed, random, zero, human-like, "
-                       "expert-any-branch, noisy-expert-any-branch, mixed-any-branch",
-                       "mixed")
+                       "expert-any-branch, noisy-expert-any-branch, mixed-any-branch "
+                       "(either elbow branch), *-minus-branch (either, the minus one in 65% "
+                       "of episodes; *-minus-branch-80: in 80%)", "mixed")
     episodes: int = spec("episodes of 50 steps", DEFAULT_EPISODES, min=1)
     seed: int = spec("collection seed", 0, min=0)
 

@@ -10,7 +10,10 @@ table per recipe: final normalised score (mean +- std), success rate, seeds, tar
 target budget (``recipes/budget-*.yaml``) also gets ``<recipe>-budget.png`` (final score
 against budget, log x) and its table; variants with dynamics compensation get a table of
 their diagnostics (held-out classifier accuracy and calibration, rank correlation of
-delta_r_dynamics with the true gap) and each variant's ``diagnostics.png``.
+delta_r_dynamics with the true gap) and each variant's ``diagnostics.png``. Beside each
+recipe's learning curves: a still of each variant's final policy (lowest seed with a video,
+``policy-ROBOT-TASK.png`` of its run directory) linking to its MP4, both copied next to the
+report; the videos are decoded first, so a corrupt one stops the report before it writes.
 """
 
 from __future__ import annotations
@@ -369,6 +372,73 @@ def _diagnostic_figures(recipe: str, records: list[RunRecord], out: Path) -> lis
     return copied
 
 
+def _policy_video(record: RunRecord) -> tuple[Path, Path] | None:
+    """(mp4, png) of a run's final policy on its target world, None where there is none."""
+    entry = record.summary.get("policy_video") or {}
+    if entry.get("video"):
+        mp4 = record.path / entry["video"]
+        png = record.path / entry.get("still", Path(entry["video"]).with_suffix(".png").name)
+    else:  # runs from before summary.json recorded it, or evaluate --video
+        from rc_offline.transfer.rundir import video_stem
+
+        robot, _, task = record.world.partition("/")
+        mp4 = record.path / f"{video_stem(robot, task)}.mp4"
+        png = mp4.with_suffix(".png")
+    return (mp4, png) if mp4.exists() else None
+
+
+def policy_videos(records: list[RunRecord]) -> dict[str, tuple[RunRecord, Path, Path]]:
+    """Per variant, the lowest seed's policy video and still."""
+    chosen = {}
+    for variant in variant_order(records):
+        for r in sorted((r for r in records if r.variant == variant), key=lambda r: r.seed):
+            found = _policy_video(r)
+            if found is not None:
+                chosen[variant] = (r, *found)
+                break
+    return chosen
+
+
+def _check_videos(videos: dict[str, tuple[RunRecord, Path, Path]]) -> None:
+    """Decode every chosen video (one line for a corrupt one) before anything is written."""
+    from rc_offline.data.video import read_mp4
+
+    for _, mp4, _ in videos.values():
+        read_mp4(mp4)
+
+
+def _copy_videos(recipe: str, videos: dict[str, tuple[RunRecord, Path, Path]],
+                 out: Path) -> list[tuple[str, int, Path, Path]]:
+    """Copy each still and video next to the report; a missing still is cut from the video
+    (the last frame of its first episode)."""
+    import shutil
+
+    from rc_offline.data.video import read_mp4, write_png
+    from rc_offline.transfer.rundir import VIDEO_EPISODES
+
+    rows = []
+    for variant, (record, mp4, png) in videos.items():
+        dest_mp4 = out / f"{recipe}-{variant}-policy.mp4"
+        dest_png = dest_mp4.with_suffix(".png")
+        shutil.copyfile(mp4, dest_mp4)
+        if png.exists():
+            shutil.copyfile(png, dest_png)
+        else:
+            frames = read_mp4(mp4)
+            write_png(frames[max(len(frames) // VIDEO_EPISODES - 1, 0)], dest_png)
+        rows.append((variant, record.seed, dest_png, dest_mp4))
+    return rows
+
+
+def videos_markdown(rows: list[tuple[str, int, Path, Path]]) -> str:
+    """One row of stills, each a link to its video."""
+    head = "| " + " | ".join(f"{v} (seed {s})" for v, s, _, _ in rows) + " |"
+    rule = "|" + "|".join(":---:" for _ in rows) + "|"
+    cells = "| " + " | ".join(f"[![{v}]({png.name})]({mp4.name})" for v, _, png, mp4 in rows) \
+        + " |"
+    return "\n".join([head, rule, cells])
+
+
 def _fmt(value: float, digits: int = 1) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
@@ -408,6 +478,9 @@ def write_report(runs_dir: str | Path, out_dir: str | Path, recipes: list[str] |
             raise RcOfflineError(f"no finished runs of recipe {missing[0]!r} in {runs_dir} "
                                  f"({suggest(missing[0], list(runs))})")
         runs = {k: v for k, v in runs.items() if k in recipes}
+    videos = {recipe: policy_videos(records) for recipe, records in runs.items()}
+    for chosen in videos.values():
+        _check_videos(chosen)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written, tables = [], {}
@@ -428,7 +501,14 @@ def write_report(runs_dir: str | Path, out_dir: str | Path, recipes: list[str] |
         md += [f"## {recipe}" + (f": {title}" if title else ""), ""]
         if meta.get("description"):
             md += [" ".join(str(meta["description"]).split()), ""]
-        md += [f"![{recipe}]({png.name})", "", markdown_table(table), ""]
+        md += [f"![{recipe}]({png.name})", ""]
+        if videos[recipe]:
+            rows = _copy_videos(recipe, videos[recipe], out)
+            written += [path for row in rows for path in row[2:]]
+            md += ["Final policies on the first evaluation episodes (click a still for its "
+                   "video; the disc marks the goal's success radius):", "",
+                   videos_markdown(rows), ""]
+        md += [markdown_table(table), ""]
         if is_budget_sweep(runs[recipe]):
             curve = plot_budget_curve(recipe, runs[recipe], out / f"{recipe}-budget.png", title)
             written.append(curve)

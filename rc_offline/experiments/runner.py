@@ -7,12 +7,19 @@ A run directory is only ever written by one process: the runner holds
 the run ends, and a second ``run`` skips locked runs. Finished runs (``summary.json``) are
 skipped; a ``.partial`` run with a checkpoint is resumed, one without is started afresh.
 Missing source datasets are collected once, before any run starts.
+
+The run itself is ``rc-offline transfer ARGV`` (:func:`transfer_args`); the local backend runs
+it in a fresh process, the Ray backend (``ray_backend.py``) in a Ray worker through
+:func:`run_in_this_process`. Both decide start/resume with :func:`decide_mode`, turn the exit
+code into a :class:`RunResult` with :func:`run_result` and print :class:`Progress`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -120,18 +127,26 @@ def plan(specs: list[RunSpec], log: Log = _stderr) -> tuple[list[Job], dict[str,
             counts["locked"] += 1
             log(f"skip {spec.label}: {partial} is being written by pid {inner_pid}")
             continue
-        mode = "start"
-        if partial.exists():
-            diff = _config_diff(partial, spec.config, spec.seed)
-            if (partial / "checkpoint.safetensors").exists() and not diff:
-                mode = "resume"
-            else:
-                why = f"its settings differ ({', '.join(diff)})" if diff else "no checkpoint"
-                log(f"restart {spec.label}: {partial} has {why}")
-                shutil.rmtree(partial)
+        mode = decide_mode(spec, log)
         counts[mode] += 1
         jobs.append(Job(spec, mode, out.parent / f"{out.name}.log"))
     return jobs, counts
+
+
+def decide_mode(spec: RunSpec, log: Log = _stderr) -> str:
+    """"resume" a ``.partial`` run with a checkpoint and the recipe's settings, else "start"
+    (clearing what a start would refuse). The caller holds the run's lock; the Ray backend
+    calls it again in the worker, where a retried run finds its last checkpoint."""
+    partial = partial_path(spec.out_dir)
+    if not partial.exists():
+        return "start"
+    diff = _config_diff(partial, spec.config, spec.seed)
+    if (partial / "checkpoint.safetensors").exists() and not diff:
+        return "resume"
+    why = f"its settings differ ({', '.join(diff)})" if diff else "no checkpoint"
+    log(f"restart {spec.label}: {partial} has {why}")
+    shutil.rmtree(partial)
+    return "start"
 
 
 def check_algorithms(jobs: list[Job]) -> None:
@@ -166,10 +181,11 @@ def _dataset_mismatch(spec: DatasetSpec, path: Path) -> str | None:
     return ", ".join(wrong) or None
 
 
-def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | Path = "datasets",
-                    log: Log = _stderr) -> list[Path]:
-    """Collect the recipe's source datasets in ``needed`` (paths) that are not on disk yet."""
-    collected = []
+def missing_datasets(loaded: LoadedRecipe, needed: set[str],
+                     datasets_dir: str | Path = "datasets") -> list[tuple[DatasetSpec, Path]]:
+    """The recipe's source datasets in ``needed`` (paths) that are not on disk yet; one on
+    disk that differs from the recipe is an error, before anything runs."""
+    missing = []
     for spec, path in loaded.datasets(datasets_dir):
         if str(path) not in needed:
             continue
@@ -179,19 +195,38 @@ def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | 
                 raise RcOfflineError(f"{path}: exists but differs from recipe {loaded.id}'s "
                                      f"source: {wrong}; move it away to collect it again")
             continue
-        from rc_offline.data.lerobot_io import write_dataset, writer_lock
-        from rc_offline.envs.rollout import rollout_transitions
+        missing.append((spec, path))
+    return missing
 
-        start = time.perf_counter()
-        log(f"collecting {path} ({spec.robot}/{spec.task}, {spec.policy}, {spec.episodes} "
-            f"episodes, seed {spec.seed})")
-        with writer_lock(path):
-            if not path.exists():  # another runner may have written it meanwhile
-                write_dataset(rollout_transitions(spec.robot, spec.task, spec.policy,
-                                                  spec.episodes, seed=spec.seed), path)
-        log(f"collected {path} in {time.perf_counter() - start:.0f} s")
+
+def collect_dataset(spec: DatasetSpec, path: Path, log: Log = _stderr) -> None:
+    """Collect one source dataset (under its writer lock: another runner may be at it)."""
+    from rc_offline.data.lerobot_io import write_dataset, writer_lock
+    from rc_offline.envs.rollout import rollout_transitions
+
+    start = time.perf_counter()
+    log(f"collecting {path} ({spec.robot}/{spec.task}, {spec.policy}, {spec.episodes} "
+        f"episodes, seed {spec.seed})")
+    with writer_lock(path):
+        if not path.exists():  # another runner may have written it meanwhile
+            write_dataset(rollout_transitions(spec.robot, spec.task, spec.policy,
+                                              spec.episodes, seed=spec.seed), path)
+    log(f"collected {path} in {time.perf_counter() - start:.0f} s")
+
+
+def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | Path = "datasets",
+                    log: Log = _stderr) -> list[Path]:
+    """Collect the recipe's source datasets in ``needed`` (paths) that are not on disk yet."""
+    collected = []
+    for spec, path in missing_datasets(loaded, needed, datasets_dir):
+        collect_dataset(spec, path, log)
         collected.append(path)
     return collected
+
+
+def needed_sources(todo: list[Job]) -> set[str]:
+    """Dataset paths the runs in ``todo`` read."""
+    return {p for j in todo if j.spec.config.baseline != "target" for p in j.spec.config.source}
 
 
 # -- processes --------------------------------------------------------------------------------
@@ -218,12 +253,41 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def command(job: Job) -> list[str]:
-    base = [sys.executable, "-m", "rc_offline.cli", "transfer"]
+def transfer_args(job: Job) -> list[str]:
+    """What a run is: the ``rc-offline transfer`` arguments of ``job`` (one torch thread)."""
     if job.mode == "resume":
-        return [*base, "--resume", str(partial_path(job.spec.out_dir)), "--quiet"]
+        return ["transfer", "--resume", str(partial_path(job.spec.out_dir)), "--quiet"]
     config = dataclasses.replace(job.spec.config, threads=1)
-    return [*base, *transfer_argv(config, job.spec.seed, job.spec.out_dir), "--quiet"]
+    return ["transfer", *transfer_argv(config, job.spec.seed, job.spec.out_dir), "--quiet"]
+
+
+def command(job: Job) -> list[str]:
+    """The local backend's child process: ``rc-offline transfer`` in a fresh interpreter."""
+    return [sys.executable, "-m", "rc_offline.cli", *transfer_args(job)]
+
+
+def run_in_this_process(job: Job, header: list[str] | None = None,
+                        append: bool = False) -> RunResult:
+    """The same run as :func:`command`, in this process (a Ray worker): the CLI's own
+    ``main`` on the same arguments, its output into the run's log as the child's would be.
+    A user error is exit 2 and its one line, as in the child; an unexpected exception's
+    traceback goes to the log (exit 1), not to the driver's screen."""
+    import traceback
+
+    from rc_offline.cli import main
+
+    job.log_path.parent.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    with job.log_path.open("a" if append else "w") as fh, contextlib.redirect_stdout(fh), \
+            contextlib.redirect_stderr(fh):
+        for line in header or []:
+            print(line, flush=True)
+        try:
+            code = main(transfer_args(job))
+        except Exception:
+            traceback.print_exc()
+            code = 1
+    return run_result(job.spec, code, time.perf_counter() - start, job.log_path)
 
 
 def _launch(job: Job) -> None:
@@ -249,6 +313,15 @@ class RunResult:
     wall_s: float
     summary: dict | None = None
     error: str = ""
+    attempts: int = 1  # > 1: Ray retried it after its worker died
+
+
+def run_result(spec: RunSpec, returncode: int, wall_s: float, log_path: Path) -> RunResult:
+    """A run succeeded if it exited 0 and left ``summary.json``; else the log's last line."""
+    summary_path = spec.out_dir / "summary.json"
+    if returncode == 0 and summary_path.exists():
+        return RunResult(spec, True, wall_s, json.loads(summary_path.read_text()))
+    return RunResult(spec, False, wall_s, error=f"exit {returncode}: {_last_line(log_path)}")
 
 
 @dataclasses.dataclass
@@ -262,33 +335,65 @@ class RecipeResult:
         return [r for r in self.results if not r.ok]
 
 
+BACKENDS = ("local", "ray")
+
+
 def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int | None = None,
-               jobs: int = 1, updates: int | None = None, datasets_dir: str | Path = "datasets",
-               log: Log = _stderr, variants: list[str] | None = None) -> RecipeResult:
-    """Run (or resume) every variant x seed of ``loaded``; returns what happened."""
-    if jobs < 1:
+               jobs: int | None = None, updates: int | None = None,
+               datasets_dir: str | Path = "datasets", log: Log = _stderr,
+               variants: list[str] | None = None, backend: str = "local",
+               address: str | None = None, device: str | None = None,
+               gpus_per_run: float = 0.25) -> RecipeResult:
+    """Run (or resume) every variant x seed of ``loaded``; returns what happened.
+
+    ``backend="local"``: ``jobs`` processes at a time (default 1). ``backend="ray"``: one Ray
+    task per run on the cluster at ``address`` (None: a local Ray instance with ``jobs`` CPUs,
+    default all), at most ``jobs`` runs in flight when given. ``device`` overrides the
+    recipe's; a ``cuda`` run reserves ``gpus_per_run`` of a GPU on Ray."""
+    if backend not in BACKENDS:
+        raise RcOfflineError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if jobs is not None and jobs < 1:
         raise RcOfflineError(f"--jobs must be >= 1, got {jobs}")
+    if backend == "ray":
+        from rc_offline.experiments import ray_backend
+
+        ray_backend.require_ray()  # one line before any lock is taken
     specs = loaded.expand(runs_dir, seeds=seeds, updates=updates, variants=variants)
+    if device is not None:
+        specs = [dataclasses.replace(s, config=dataclasses.replace(s.config, device=device))
+                 for s in specs]
     todo, counts = plan(specs, log)
     results: list[RunResult] = []
     try:
         check_algorithms(todo)
-        needed = {p for j in todo if j.spec.config.baseline != "target"
-                  for p in j.spec.config.source}
-        ensure_datasets(loaded, needed, datasets_dir, log)
-        log(f"{loaded.id}: {len(specs)} runs: {counts['finished']} finished, "
-            f"{counts['locked']} locked, {counts['resume']} to resume, {counts['start']} to "
-            f"start; {min(jobs, max(len(todo), 1))} at a time")
-        results = _execute(todo, jobs, log)
+        needed = needed_sources(todo)
+        if backend == "ray":
+            missing = missing_datasets(loaded, needed, datasets_dir)
+            log(f"{loaded.id}: {_plan_line(specs, counts)}; on Ray"
+                f"{f' at {address}' if address else ' (local instance)'}"
+                f"{f', {len(missing)} dataset(s) to collect first' if missing else ''}")
+            results = ray_backend.execute(todo, missing, address=address, jobs=jobs,
+                                          gpus_per_run=gpus_per_run, log=log)
+        else:
+            ensure_datasets(loaded, needed, datasets_dir, log)
+            jobs = jobs or 1
+            log(f"{loaded.id}: {_plan_line(specs, counts)}; {min(jobs, max(len(todo), 1))} at "
+                "a time")
+            results = _execute(todo, jobs, log)
     finally:
         for job in todo:
             release_lock(job.spec.out_dir)
     return RecipeResult(loaded.id, counts, results)
 
 
+def _plan_line(specs: list[RunSpec], counts: dict[str, int]) -> str:
+    return (f"{len(specs)} runs: {counts['finished']} finished, {counts['locked']} locked, "
+            f"{counts['resume']} to resume, {counts['start']} to start")
+
+
 def _execute(todo: list[Job], jobs: int, log: Log) -> list[RunResult]:
     pending, running, results = deque(todo), [], []
-    total = len(todo)
+    progress = Progress(len(todo), jobs, log)
     try:
         while pending or running:
             while pending and len(running) < jobs:
@@ -299,7 +404,7 @@ def _execute(todo: list[Job], jobs: int, log: Log) -> list[RunResult]:
             for job in [j for j in running if j.process.poll() is not None]:
                 running.remove(job)
                 results.append(_finish(job))
-                log(_progress_line(results[-1], len(results), total))
+                progress.finished(results[-1], running=len(running), left=len(pending))
     except BaseException:
         for job in running:  # leave .partial checkpoints behind for the next `run`
             job.process.terminate()
@@ -314,18 +419,47 @@ def _execute(todo: list[Job], jobs: int, log: Log) -> list[RunResult]:
 
 
 def _finish(job: Job) -> RunResult:
-    wall = time.perf_counter() - job.started
-    summary_path = job.spec.out_dir / "summary.json"
-    if job.process.returncode == 0 and summary_path.exists():
-        return RunResult(job.spec, True, wall, json.loads(summary_path.read_text()))
-    return RunResult(job.spec, False, wall,
-                     error=f"exit {job.process.returncode}: {_last_line(job.log_path)}")
+    return run_result(job.spec, job.process.returncode, time.perf_counter() - job.started,
+                      job.log_path)
+
+
+# -- progress ---------------------------------------------------------------------------------
+class Progress:
+    """The driver's line per finished run, with done / running / failed / left and an ETA
+    from the mean wall time of the runs finished so far (both backends print it)."""
+
+    def __init__(self, total: int, slots: int, log: Log):
+        self.total, self.slots, self.log = total, max(slots, 1), log
+        self.results: list[RunResult] = []
+
+    def finished(self, result: RunResult, running: int, left: int) -> None:
+        self.results.append(result)
+        self.log(f"{_progress_line(result, len(self.results), self.total)} | "
+                 f"{self.status(running, left)}")
+
+    def status(self, running: int, left: int) -> str:
+        failed = sum(not r.ok for r in self.results)
+        done = len(self.results) - failed
+        return (f"done {done}, running {running}, failed {failed}, left {left}, "
+                f"ETA {self.eta(running + left)}")
+
+    def eta(self, remaining: int) -> str:
+        walls = [r.wall_s for r in self.results if r.ok]
+        if not remaining:
+            return "0 s"
+        if not walls:
+            return "n/a"
+        # runs go `slots` at a time; each takes about as long as the ones done so far
+        seconds = math.ceil(remaining / self.slots) * sum(walls) / len(walls)
+        return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
 def _progress_line(result: RunResult, k: int, total: int) -> str:
     head = f"[{k}/{total}] {result.spec.variant} seed {result.spec.seed}"
+    retried = f", attempt {result.attempts}" if result.attempts > 1 else ""
     if not result.ok:
-        return f"{head}: FAILED after {result.wall_s:.0f} s ({result.error}); log {result.spec.out_dir}.log"
+        return (f"{head}: FAILED after {result.wall_s:.0f} s{retried} ({result.error}); "
+                f"log {result.spec.out_dir}.log")
     s = result.summary
 
     def num(key: str, digits: int) -> str:
@@ -333,4 +467,24 @@ def _progress_line(result: RunResult, k: int, total: int) -> str:
         return "n/a" if value is None else f"{float(value):.{digits}f}"
 
     return (f"{head}: score {num('final_score', 1)}, success {num('final_success', 2)}, "
-            f"target steps {s.get('target_steps_used')}, {result.wall_s:.0f} s")
+            f"target steps {s.get('target_steps_used')}, {result.wall_s:.0f} s{retried}")
+
+
+def results_table(results: list[RunResult]) -> str:
+    """The final table of the runs done now: one row per run, failures with their error."""
+    header = ["run", "status", "score", "success", "target steps", "wall s", "attempts"]
+    rows = []
+    for r in results:
+        s = r.summary or {}
+
+        def num(key: str, digits: int, s: dict = s) -> str:
+            return "-" if s.get(key) is None else f"{float(s[key]):.{digits}f}"
+
+        rows.append([r.spec.label, "ok" if r.ok else "FAILED", num("final_score", 1),
+                     num("final_success", 2), str(s.get("target_steps_used", "-")),
+                     f"{r.wall_s:.0f}", str(r.attempts)])
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
+             for row in [header, *rows]]
+    lines += [f"{r.spec.label}: {r.error}" for r in results if not r.ok]
+    return "\n".join(lines)

@@ -21,6 +21,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", type=Path, default=None, metavar="RUN",
                    help="continue an interrupted run from its last checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-video", dest="video", action="store_false",
+                   help="skip the final policy video (policy-ROBOT-TASK.mp4/.png, ~1 s)")
     p.set_defaults(handler=cmd_transfer)
 
     e = sub.add_parser("evaluate", help="normalised score of a run's policy on any world")
@@ -28,6 +30,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--robot", default=None, help="robot card (default: the run's target)")
     e.add_argument("--task", default=None, help="task card (default: the run's target)")
     e.add_argument("--episodes", type=int, default=50)
+    e.add_argument("--video", action="store_true",
+                   help="also write policy-ROBOT-TASK.mp4 (3 evaluation episodes, goal "
+                   "marked) and its still .png into the run directory")
     e.set_defaults(handler=cmd_evaluate)
 
 
@@ -40,12 +45,13 @@ def cmd_transfer(args: argparse.Namespace) -> int:
     from rc_offline.transfer.single import resume_transfer, run_transfer
 
     if args.resume is not None:
-        path, summary = resume_transfer(args.resume, progress=not args.quiet)
+        path, summary = resume_transfer(args.resume, progress=not args.quiet,
+                                        video=args.video)
     else:
         config = config_from_args(args)
         out = args.out or default_out(config, args.seed)
         path, summary = run_transfer(config, args.seed, out, overwrite=args.overwrite,
-                                     progress=not args.quiet)
+                                     progress=not args.quiet, video=args.video)
     print(f"run: {path}")
     print(f"target {summary['target_world']}: normalised score {summary['final_score']:.1f}, "
           f"success {summary['final_success']:.2f}, return {summary['final_return']:.2f} "
@@ -72,6 +78,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     agent = load_policy(args.run)
     result = evaluate(ActorPolicy(agent.act), robot, task, args.episodes)
     score = references(robot, task, args.episodes).score(result.mean_return)
+    video = {}
+    if args.video:
+        from rc_offline.transfer.rundir import write_policy_video
+
+        video = write_policy_video(args.run, ActorPolicy(agent.act), robot, task)
     print(json.dumps({"world": f"{robot}/{task}", "normalised_score": round(score, 2),
-                      **result.as_dict()}))
+                      **result.as_dict(), **video}))
     return 0

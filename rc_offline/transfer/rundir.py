@@ -121,6 +121,14 @@ class RunDirectory:
             fh.flush()
             os.fsync(fh.fileno())
 
+    def last_metrics(self) -> dict[str, float | None]:
+        """The last metrics.csv row, numbers as floats ({} if none)."""
+        if not self.metrics_path.exists():
+            return {}
+        with self.metrics_path.open() as fh:
+            rows = list(csv.DictReader(fh))
+        return {k: float(v) if v else None for k, v in rows[-1].items()} if rows else {}
+
     def truncate_metrics(self, updates: int) -> None:
         """Drop rows logged after the checkpoint a resumed run continues from."""
         if not self.metrics_path.exists():
@@ -182,3 +190,61 @@ def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
         raise RcOfflineError(f"{path}: its metadata is not valid JSON; the checkpoint is "
                              "damaged") from None
     return tensors, meta
+
+
+# -- policy videos ------------------------------------------------------------------------
+VIDEO_EPISODES = 3  # evaluation episodes in a policy video, one after the other
+VIDEO_SIZE = 128  # pixels, square: small enough to cost well under a second here
+VIDEO_CAMERA = "top"
+
+
+def video_stem(robot_name: str, task_name: str) -> str:
+    """``policy-ROBOT-TASK``: the file names of a run's video and still frame of one world."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", f"policy-{robot_name}-{task_name}")
+
+
+def write_policy_video(run: Path, policy, robot, task, episodes: int = VIDEO_EPISODES,
+                       size: int = VIDEO_SIZE) -> dict:
+    """``policy-ROBOT-TASK.mp4`` (the first ``episodes`` evaluation episodes of ``policy``,
+    seen from the top camera, the goal marked by a disc of the task's success radius) and
+    ``policy-ROBOT-TASK.png`` (the last frame of the first episode) in ``run``.
+
+    Returns the two file names, the episodes, the size and the seconds spent.
+    """
+    import time
+
+    from rc_offline.cards import load_robot, load_task
+    from rc_offline.data.lerobot_io import fps_of
+    from rc_offline.data.video import write_mp4, write_png
+    from rc_offline.envs.evaluation import evaluation_poses
+    from rc_offline.envs.render import PoseRenderer
+
+    start = time.perf_counter()
+    robot, task = load_robot(robot), load_task(task)
+    poses = evaluation_poses(policy, robot, task, episodes)
+    stem = video_stem(robot.name, task.name)
+    with PoseRenderer(robot, [VIDEO_CAMERA], size, goal_radius=task.success_threshold) as r:
+        frames = [r.render(q)[VIDEO_CAMERA] for q in poses.reshape(-1, poses.shape[-1])]
+    write_mp4(frames, Path(run) / f"{stem}.mp4", fps_of(robot))
+    write_png(frames[poses.shape[1] - 1], Path(run) / f"{stem}.png")
+    return {"video": f"{stem}.mp4", "still": f"{stem}.png", "episodes": episodes,
+            "size": size, "seconds": round(time.perf_counter() - start, 3)}
+
+
+def final_policy_video(rundir: RunDirectory, run, summary: dict) -> None:
+    """The video of a finished transfer run's policy on its target world, recorded in
+    ``summary['policy_video']``; a machine that cannot render gets a warning, not a failed
+    run (the policy is trained and saved either way)."""
+    import sys
+
+    from rc_offline.envs.evaluation import ActorPolicy
+
+    try:
+        video = write_policy_video(rundir.path, ActorPolicy(run.agent.act), run.robot, run.task)
+    except RcOfflineError as err:
+        print(f"rc-offline transfer: warning: no policy video ({err})", file=sys.stderr)
+        return
+    video.pop("seconds")  # wall-clock: a resumed run's summary equals an uninterrupted one's
+    summary["policy_video"] = video

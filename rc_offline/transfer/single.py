@@ -32,7 +32,7 @@ from rc_offline.envs.tasks import (
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
-from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.rundir import RunDirectory, final_policy_video
 from rc_offline.transfer.sources import SourceData, load_sources
 
 CLASSIFIER_FEATURES = {"robot": list(ROBOT_STATE), "invariant": list(INVARIANT_STATE),
@@ -532,7 +532,9 @@ class TransferRun:
     def run(self) -> dict:
         cfg = self.config
         bar = _progress(cfg.updates, self.updates, self.show_progress)
-        latest: dict[str, float] = {}
+        # resumed from the final checkpoint (killed while finishing): no update runs, so the
+        # summary takes the last logged evaluation
+        latest: dict = self.rundir.last_metrics() if self.updates else {}
         last_time, last_updates = time.perf_counter(), self.updates
         if self.updates == 0:
             self._log({"updates": 0, **self.evaluate()},
@@ -638,7 +640,7 @@ def run_class(algorithm: str):
 
 
 def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
-                 progress: bool = True) -> tuple[Path, dict]:
+                 progress: bool = True, video: bool = True) -> tuple[Path, dict]:
     """A run as a pure function of (config, seed): writes one run directory, returns it."""
     rundir = RunDirectory.create(out, overwrite=overwrite)
     try:
@@ -655,10 +657,12 @@ def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool =
     from rc_offline.transfer.plots import plot_learning_curve
 
     plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
+    if video:  # the final policy on a few evaluation episodes: policy-ROBOT-TASK.mp4/.png
+        final_policy_video(rundir, run, summary)
     return rundir.finish(summary), summary
 
 
-def resume_transfer(path: Path, progress: bool = True) -> tuple[Path, dict]:
+def resume_transfer(path: Path, progress: bool = True, video: bool = True) -> tuple[Path, dict]:
     rundir = RunDirectory.reopen(path)
     data = rundir.read_config()
     seed = data.pop("seed", None)
@@ -675,6 +679,8 @@ def resume_transfer(path: Path, progress: bool = True) -> tuple[Path, dict]:
     from rc_offline.transfer.plots import plot_learning_curve
 
     plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
+    if video:
+        final_policy_video(rundir, run, summary)
     return rundir.finish(summary), summary
 
 

@@ -5,12 +5,16 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
 from rc_offline.cards import RobotCard, TaskCard
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.config import DEFAULT_SOURCE, TransferConfig
+
+if TYPE_CHECKING:
+    from rc_offline.data.buffer import TransitionBuffer
 
 DEFAULT_SOURCE_WORLD = ("arm1", "euclid", "mixed", 1000)
 
@@ -89,12 +93,62 @@ def ensure_default_source(path: Path, quiet: bool = False) -> None:
     write_dataset(rollout_transitions(robot, task, policy, episodes, seed=0), path)
 
 
+def _flag_card(config: TransferConfig, kind: str) -> RobotCard | TaskCard | None:
+    """The card ``--source-robot`` / ``--source-task`` names, or None where the flag is at its
+    default. The defaults (arm1, euclid) predate datasets without cards and count as not
+    given, so such a dataset is never read as arm1/euclid by accident (``rc-offline
+    annotate`` writes those cards in)."""
+    from rc_offline.cards import load_robot, load_task
+
+    field = f"source_{kind}"
+    value = getattr(config, field)
+    if value == TransferConfig.__dataclass_fields__[field].default:
+        return None
+    try:
+        return (load_robot if kind == "robot" else load_task)(value)
+    except RcOfflineError as err:
+        raise RcOfflineError(f"--source-{kind}: {err}") from None
+
+
+def _check_flags_agree(buffer: TransitionBuffer, robot: RobotCard | None,
+                       task: TaskCard | None) -> None:
+    """A dataset with its own cards keeps them; a flag that names other cards is refused."""
+    for s in buffer.sources:
+        if s.cards_given:
+            continue
+        for kind, flag, card in (("robot", robot, s.robot), ("task", task, s.task)):
+            if flag is not None and flag != card:
+                raise RcOfflineError(
+                    f"--source-{kind} {flag.name}: {s.root} holds {kind} card {card.name!r} "
+                    f"(meta/rc_offline.json), which a dataset keeps; drop the flag")
+
+
+def _refuse_unknown_cards(sources: list[str]) -> None:
+    """A dataset without cards needs both flags; say so before reading any data."""
+    from rc_offline.data.buffer import resolve_root
+    from rc_offline.data.lerobot_io import RC_META_PATH
+
+    for item in sources:
+        root = resolve_root(item)
+        if (root / "meta" / "info.json").exists() and not (root / RC_META_PATH).exists():
+            raise RcOfflineError(
+                f"{root}: no {RC_META_PATH}, so its robot and task cards are unknown; name "
+                "both with --source-robot CARD --source-task CARD (the defaults arm1 and "
+                f"euclid count as not given) or write them in with rc-offline annotate {root} "
+                "--robot CARD --task CARD")
+
+
 def load_sources(config: TransferConfig, device: torch.device) -> SourceData:
     from rc_offline.data.buffer import load_dataset
 
     if config.source == [DEFAULT_SOURCE]:
         ensure_default_source(Path(DEFAULT_SOURCE))
-    buffer = load_dataset(config.source, device=device)
+    robot, task = _flag_card(config, "robot"), _flag_card(config, "task")
+    cards = (robot, task) if robot is not None and task is not None else None
+    if cards is None:
+        _refuse_unknown_cards(config.source)
+    buffer = load_dataset(config.source, device=device, cards=cards)
+    _check_flags_agree(buffer, robot, task)
     try:
         robot, task = buffer.robot, buffer.task
     except ValueError as err:

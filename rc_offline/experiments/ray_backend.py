@@ -1,0 +1,309 @@
+"""``rc-offline run --backend ray``: every (variant, seed) run is a Ray task.
+
+What a run is stays in ``runner.py``: a run task calls :func:`runner.run_in_this_process`,
+the same ``rc-offline transfer`` arguments (:func:`runner.transfer_args`) the local backend's
+child process gets, through the CLI's own ``main``, in the Ray worker (one CPU, one torch
+thread; ``gpus_per_run`` of a GPU when the run's device is ``cuda``).
+
+Faults. Ray re-runs a task whose worker died (SIGKILL, OOM killer, node removed) up to
+:data:`MAX_RETRIES` times; the task asks :func:`runner.decide_mode` again when it starts, so
+a retry resumes from the run's last checkpoint in its ``.partial`` directory, which resumes
+to the uninterrupted result (``tests/test_reliability_resume.py``). A user error is not an
+exception here: the CLI turns it into exit 2 and one line, the task returns that as a failed
+:class:`RunResult`, and nothing else is retried either (``retry_exceptions=False``).
+
+Datasets. A missing source dataset is collected by its own task; each run that reads it gets
+the collection's ObjectRef as an argument, so Ray starts the run only once the dataset is on
+disk (and fails it with the collection's error if collecting failed).
+
+Locks and paths. The driver holds every run's lock (``runner.plan``) for the whole call, so
+no other ``rc-offline run`` on the driver's machine starts the same run; the task runs in the
+driver's working directory, so ``--runs-dir``, ``--datasets-dir`` and the recipe's dataset
+paths name the same files on every node where that directory is a shared filesystem mounted
+at the same path (docs/SCALE.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import os
+import socket
+import time
+from collections import deque
+from collections.abc import Iterator
+from pathlib import Path
+from types import ModuleType
+
+from rc_offline.errors import RcOfflineError
+from rc_offline.experiments.recipes import DatasetSpec
+from rc_offline.experiments.runner import (
+    POLL_S,
+    Job,
+    Log,
+    Progress,
+    RunResult,
+    collect_dataset,
+    decide_mode,
+    partial_path,
+    run_in_this_process,
+    run_result,
+)
+from rc_offline.locks import lock_pid
+
+INSTALL_HINT = "pip install 'rc-offline[ray]'"
+MAX_RETRIES = 3  # worker deaths per run before it counts as failed
+HEARTBEAT_S = 60.0  # a status line at least this often while runs are going
+# what runner.child_env gives the local backend's processes
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "PYTHONUNBUFFERED": "1"}
+
+
+def require_ray() -> ModuleType:
+    """The ``ray`` module, or the one line that says how to install it."""
+    try:
+        import ray
+    except ImportError as err:
+        if err.name == "ray":
+            raise RcOfflineError("--backend ray needs Ray, which is not installed; install it "
+                                 f"with {INSTALL_HINT}") from None
+        raise RcOfflineError(f"--backend ray: Ray does not import ({err}); reinstall it with "
+                             f"{INSTALL_HINT}") from None
+    return ray
+
+
+def _one_line(err: BaseException) -> str:
+    cause = getattr(err, "cause", None)  # RayTaskError wraps the task's own exception
+    text = f"{type(cause).__name__}: {cause}" if cause is not None else str(err)
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return (lines[0] if lines else type(err).__name__)[:300]
+
+
+@contextlib.contextmanager
+def connected(ray: ModuleType, address: str | None, jobs: int | None) -> Iterator[None]:
+    """Connect to the cluster at ``address``, or start a local instance (``jobs`` CPUs,
+    default all) that is shut down on leaving; a connection made by the caller is reused."""
+    if ray.is_initialized():
+        yield
+        return
+    env = {**WORKER_ENV, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1")}
+    # each run's output goes to its own log file, not to the driver's screen
+    common = {"log_to_driver": False, "logging_level": logging.WARNING,
+              "runtime_env": {"env_vars": env}}
+    try:
+        if address:
+            ray.init(address=address, **common)
+        else:
+            ray.init(address="local", num_cpus=jobs or os.cpu_count(), include_dashboard=False,
+                     **common)
+    except (ConnectionError, ValueError, RuntimeError, TimeoutError) as err:
+        if not address:
+            raise RcOfflineError(f"cannot start a local Ray instance ({_one_line(err)})") \
+                from None
+        auth = "" if os.environ.get("RAY_AUTH_MODE") else (
+            "; a cluster with token authentication needs RAY_AUTH_MODE=token here")
+        raise RcOfflineError(f"--address {address}: cannot connect to Ray ({_one_line(err)}); "
+                             f"check the address (`ray status` on the head node){auth}") \
+            from None
+    try:
+        with _sigterm_as_interrupt():
+            yield
+    finally:
+        ray.shutdown()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM (a batch system's stop, `timeout`) would kill the driver without shutting down
+    the local instance it started or cancelling its tasks: make it unwind like Ctrl-C."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+class RunBoard:
+    """Which runs have started, how often: the driver's `running` count, a task's attempt."""
+
+    def __init__(self) -> None:
+        self.attempts: dict[str, int] = {}
+
+    def started(self, label: str) -> int:
+        self.attempts[label] = self.attempts.get(label, 0) + 1
+        return self.attempts[label]
+
+    def snapshot(self) -> dict[str, int]:
+        return dict(self.attempts)
+
+
+def _attempt(board, label: str) -> int:
+    """1 for the first attempt of this run, 2 for Ray's first retry, ...; 0 if unknown."""
+    import ray
+
+    try:
+        return int(ray.get(board.started.remote(label), timeout=60))
+    except ray.exceptions.RayError:
+        return 0
+
+
+# -- tasks (run in Ray workers) ------------------------------------------------------------------
+def collect_task(spec: DatasetSpec, path: str, cwd: str) -> str:
+    """Collect one source dataset; "" when it is on disk, else the one-line reason."""
+    try:
+        os.chdir(cwd)
+        collect_dataset(spec, Path(path), log=lambda line: None)
+    except RcOfflineError as err:
+        return f"source dataset {path}: {err}"
+    except OSError as err:
+        return f"source dataset {path}: {err}"
+    return ""
+
+
+def run_task(job: Job, cwd: str, board, *datasets: str) -> RunResult:
+    """One run in this worker; ``datasets`` are the results of its sources' collect tasks."""
+    host = socket.gethostname()
+    try:
+        os.chdir(cwd)
+    except OSError:
+        return RunResult(job.spec, False, 0.0, error=f"{cwd} does not exist on node {host}; "
+                         "mount the shared filesystem at the same path on every node")
+    attempt = _attempt(board, job.spec.label)
+    failed = [d for d in datasets if d]
+    if failed:
+        return RunResult(job.spec, False, 0.0, error=failed[0], attempts=max(attempt, 1))
+    start = time.perf_counter()
+    if (job.spec.out_dir / "summary.json").exists():  # the last attempt died after finishing
+        result = run_result(job.spec, 0, 0.0, job.log_path)
+        return dataclasses.replace(result, attempts=attempt)
+    lock = partial_path(job.spec.out_dir) / ".lock"
+    if attempt > 1:
+        # Ray retries only after the last attempt's worker died, and the driver's run lock
+        # keeps other runners out: the pid in .lock (maybe another node's) is that attempt's
+        lock.unlink(missing_ok=True)
+    notes: list[str] = []
+    mode = decide_mode(job.spec, notes.append)
+    header = [f"ray attempt {attempt or '?'} on {host} (pid {os.getpid()}): {mode}", *notes]
+    result = run_in_this_process(dataclasses.replace(job, mode=mode), header,
+                                 append=attempt > 1)
+    if lock_pid(lock) == os.getpid():
+        # this worker outlives the run: its pid in .lock must not look like a live writer
+        lock.unlink(missing_ok=True)
+    return dataclasses.replace(result, wall_s=time.perf_counter() - start,
+                               attempts=max(attempt, 1))
+
+
+# -- driver ------------------------------------------------------------------------------------
+def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address: str | None,
+            jobs: int | None, gpus_per_run: float, log: Log) -> list[RunResult]:
+    """Run ``todo`` as Ray tasks after collecting ``missing`` datasets; results in the order
+    they finished. With ``address``, ``jobs`` caps the runs in flight."""
+    ray = require_ray()
+    if not todo:
+        return []  # nothing to do: no cluster needed
+    with connected(ray, address, jobs):
+        resources = ray.cluster_resources()
+        cuda = sorted(j.spec.label for j in todo if j.spec.config.device == "cuda")
+        if cuda and not resources.get("GPU"):  # the tasks would wait for a GPU forever
+            raise RcOfflineError(f"{len(cuda)} run(s) on cuda (e.g. {cuda[0]}), but the Ray "
+                                 "cluster has no GPU; add GPU nodes or use --device cpu")
+        cpus = int(resources.get("CPU", 1))
+        cap = jobs if address else None
+        return _drive(ray, todo, missing, min(cpus, cap or cpus), cap, gpus_per_run, log)
+
+
+def _drive(ray: ModuleType, todo: list[Job], missing: list[tuple[DatasetSpec, Path]],
+           slots: int, cap: int | None, gpus_per_run: float, log: Log) -> list[RunResult]:
+    cwd = os.getcwd()
+    board = ray.remote(num_cpus=0)(RunBoard).remote()
+    collect = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(
+        collect_task)
+    run = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_task)
+    datasets = {str(path): collect.remote(spec, str(path), cwd) for spec, path in missing}
+    collecting = {ref: (path, time.perf_counter()) for path, ref in datasets.items()}
+    for path in datasets:
+        log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
+    queue, in_flight = deque(todo), {}
+    progress, results = Progress(len(todo), slots, log), []
+    last_line = time.perf_counter()
+    try:
+        while queue or in_flight:
+            while queue and (cap is None or len(in_flight) < cap):
+                job = queue.popleft()
+                deps = [datasets[p] for p in job.spec.config.source if p in datasets]
+                gpus = {"num_gpus": gpus_per_run} if job.spec.config.device == "cuda" else {}
+                ref = run.options(**gpus).remote(job, cwd, board, *deps)
+                in_flight[ref] = (job, time.perf_counter())
+            ready, _ = ray.wait([*in_flight, *collecting], num_returns=1, timeout=5 * POLL_S)
+            for ref in ready:
+                if ref in collecting:
+                    _log_collected(ray, ref, collecting.pop(ref), log)
+                    continue
+                job, since = in_flight.pop(ref)
+                result = _get(ray, ref)
+                started = _started(ray, board)
+                if not isinstance(result, RunResult):  # Ray could not run it to the end
+                    result = RunResult(job.spec, False, time.perf_counter() - since,
+                                       error=result,
+                                       attempts=(started or {}).get(job.spec.label, 0))
+                results.append(result)
+                running = _running(in_flight, started, slots)
+                progress.finished(result, running, len(queue) + len(in_flight) - running)
+                last_line = time.perf_counter()
+            if in_flight and time.perf_counter() - last_line > HEARTBEAT_S:
+                running = _running(in_flight, _started(ray, board), slots)
+                log(f"[{len(results)}/{len(todo)}] "
+                    f"{progress.status(running, len(queue) + len(in_flight) - running)}")
+                last_line = time.perf_counter()
+        for ref, what in collecting.items():  # done before the last run that read them
+            _log_collected(ray, ref, what, log)
+    except BaseException:
+        # Ctrl-C: a cancelled run gets KeyboardInterrupt, keeps its checkpoint and exits 130
+        for ref in in_flight:
+            ray.cancel(ref)
+        if in_flight:
+            ray.wait(list(in_flight), num_returns=len(in_flight), timeout=10)
+        raise
+    return results
+
+
+def _log_collected(ray: ModuleType, ref, what: tuple[str, float], log: Log) -> None:
+    path, since = what
+    why = _get(ray, ref)
+    log(f"collected {path} in {time.perf_counter() - since:.0f} s" if not why
+        else f"collecting {path} FAILED: {why}")
+
+
+def _get(ray: ModuleType, ref):
+    """The task's return value, or the one line of why Ray could not run it."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayError as err:  # retries used up, node gone, dependency failed
+        return _one_line(err)
+
+
+def _started(ray: ModuleType, board) -> dict[str, int] | None:
+    """Attempts per run label that has started; None if the board cannot be reached."""
+    try:
+        return ray.get(board.snapshot.remote(), timeout=10)
+    except ray.exceptions.RayError:
+        return None
+
+
+def _running(in_flight: dict, started: dict[str, int] | None, slots: int) -> int:
+    """In-flight runs that have started (the rest wait for a CPU or a dataset)."""
+    labels = {job.spec.label for job, _ in in_flight.values()}
+    if started is None:
+        return min(len(labels), slots)
+    return len(labels & set(started))

@@ -1,0 +1,256 @@
+"""``rc-offline run --backend ray`` on a real Ray cluster (``ray start --head``, 2 CPUs).
+
+A tiny recipe (one 2-episode source dataset, a target-only run, a single transfer that reads
+the dataset, and a longer target-only run to kill) is run once with the local backend; the
+Ray backend must give the same metrics for the same seeds, collect the dataset in its own
+task before the run that reads it, skip finished runs on a second call, retry a run whose
+worker is SIGKILLed mid-run so that it resumes to the uninterrupted result and budget, and
+fail a user error once, in one line, without stopping the other runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+from safetensors.torch import load_file
+
+from rc_offline.cli import main
+
+WALL_COLUMNS = ["updates_per_s", "wall_s"]
+LONG_UPDATES, LONG_BUDGET, LONG_EVERY = 600, 60, 150
+RECIPE = {
+    "id": "tiny", "title": "tiny", "description": "Ray backend smoke recipe",
+    "algorithm": "single", "targets": [{"robot": "arm2", "task": "manhattan"}],
+    "sources": [{"robot": "arm1", "task": "euclid", "policy": "random", "episodes": 2,
+                 "seed": 1}],
+    "budgets": {"low_r": 20, "high_r": 40},
+    "config": {"updates": 20, "eval_every": 10, "eval_episodes": 2, "batch_size": 32,
+               "start_updates": 5, "classifier_warmup": 5, "device": "cpu"},
+    "seeds": 1,
+    "variants": {
+        "target": {"baseline": "target", "budget": "low_r"},
+        "algo": {"budget": "low_r"},  # reads the source dataset: waits for its collection
+        "long": {"baseline": "target", "budget": LONG_BUDGET, "updates": LONG_UPDATES,
+                 "eval_every": LONG_EVERY, "checkpoint_every": LONG_EVERY},
+    },
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def ray_address():
+    """A real one-node Ray cluster with 2 CPUs, its own temp dir; stopped at the end."""
+    temp = Path(tempfile.mkdtemp(prefix="rc-ray-"))  # short: Ray's socket paths must fit
+    port = _free_port()
+    # token authentication, as Ray sets up a cluster by default; an explicit --address
+    # uses it only with RAY_AUTH_MODE=token (docs/SCALE.md), here for the whole session
+    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    ray_cli = Path(sys.executable).with_name("ray")
+    proc = subprocess.Popen(
+        [str(ray_cli), "start", "--head", "--block", "--num-cpus", "2", "--port", str(port),
+         "--node-ip-address", "127.0.0.1", "--ray-client-server-port", str(_free_port()),
+         "--temp-dir", str(temp), "--include-dashboard", "false", "--disable-usage-stats"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, **auth, "OMP_NUM_THREADS": "1"})
+    patch = pytest.MonkeyPatch()
+    for key, value in auth.items():
+        patch.setenv(key, value)
+    # Ray reads RAY_AUTH_MODE when it is first imported; CI installs rc-offline[ray], so a
+    # missing Ray fails here rather than skipping
+    import ray  # noqa: F401
+    output = []
+    for line in proc.stdout:  # --block: it prints this once the cluster is up
+        output.append(line)
+        if "Ray runtime started" in line:
+            break
+    else:
+        pytest.fail("ray start failed:\n" + "".join(output[-30:]))
+    threading.Thread(target=proc.stdout.read, daemon=True).start()  # never block its pipe
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        proc.terminate()  # `ray start --block` stops its GCS, raylet and workers on SIGTERM
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        shutil.rmtree(temp, ignore_errors=True)
+        patch.undo()
+
+
+@pytest.fixture(scope="module")
+def recipe(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("recipe") / "tiny.yaml"
+    path.write_text(yaml.safe_dump(RECIPE, sort_keys=False))
+    return path
+
+
+def _run(recipe: Path, root: Path, *flags: str) -> int:
+    return main(["run", str(recipe), "--runs-dir", str(root / "runs"),
+                 "--datasets-dir", str(root / "datasets"), *flags])
+
+
+def _metrics(run: Path) -> pd.DataFrame:
+    return pd.read_csv(run / "metrics.csv").drop(columns=WALL_COLUMNS)
+
+
+def _run_dir(root: Path, variant: str) -> Path:
+    return root / "runs" / "tiny" / variant / "seed0"
+
+
+@pytest.fixture(scope="module")
+def local(recipe, tmp_path_factory) -> Path:
+    """Every run of the recipe through the default local backend (a process per run)."""
+    root = tmp_path_factory.mktemp("local")
+    assert _run(recipe, root, "--jobs", "2") == 0
+    return root
+
+
+@pytest.fixture(scope="module")
+def on_ray(recipe, ray_address, tmp_path_factory):
+    root = tmp_path_factory.mktemp("ray")
+    flags = ["--backend", "ray", "--address", ray_address, "--variants", "target", "algo"]
+    code = _run(recipe, root, *flags)
+    return root, flags, code
+
+
+def test_ray_backend_gives_the_local_backends_results(local, on_ray, capfd):
+    root, _, code = on_ray
+    assert code == 0
+    assert (root / "datasets" / "arm1-euclid-random-2-s1" / "meta" / "info.json").exists()
+    for variant in ("target", "algo"):
+        ray_run, local_run = _run_dir(root, variant), _run_dir(local, variant)
+        assert (ray_run / "summary.json").exists(), variant
+        log = (ray_run.parent / "seed0.log").read_text()
+        assert log.startswith("ray attempt 1 on "), log  # it ran in a Ray worker
+        pd.testing.assert_frame_equal(_metrics(ray_run), _metrics(local_run),
+                                      check_exact=True, obj=variant)
+        ours, theirs = (json.loads((r / "summary.json").read_text())
+                        for r in (ray_run, local_run))
+        for key in ("final_score", "final_return", "target_steps_used", "updates"):
+            assert ours[key] == theirs[key], (variant, key)
+        mine, other = (yaml.safe_load((r / "config.yaml").read_text())
+                       for r in (ray_run, local_run))
+        assert {k: v for k, v in mine.items() if k != "source"} == \
+            {k: v for k, v in other.items() if k != "source"}
+    assert not list((root / "runs").rglob(".*.lock")) and not list((root / "runs").rglob(
+        "*.partial"))
+
+
+def test_second_call_skips_finished_runs(recipe, on_ray, capfd):
+    root, flags, code = on_ray
+    assert code == 0
+    capfd.readouterr()
+    before = {p: p.stat().st_mtime_ns for p in (root / "runs").rglob("*") if p.is_file()}
+    start = time.perf_counter()
+    assert _run(recipe, root, *flags) == 0
+    out, err = capfd.readouterr()
+    assert "tiny: 0 runs finished now, 2 were already finished" in out, out
+    assert "2 finished, 0 locked, 0 to resume, 0 to start" in err, err
+    after = {p: p.stat().st_mtime_ns for p in (root / "runs").rglob("*") if p.is_file()}
+    assert after == before  # nothing rewritten
+    assert time.perf_counter() - start < 20  # and no cluster round trip needed
+
+
+def _kill_after_first_checkpoint(partial: Path, killed: dict) -> None:
+    """SIGKILL the Ray worker writing ``partial`` once its first checkpoint is on disk."""
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline:
+        try:
+            meta = json.loads((partial / "checkpoint.json").read_text())
+            pid = int((partial / ".lock").read_text())
+        except (OSError, ValueError):
+            time.sleep(0.01)
+            continue
+        title = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+        if pid == os.getpid() or "ray::" not in title:
+            killed["error"] = f"pid {pid} ({title!r}) is not a Ray worker"
+            return
+        os.kill(pid, signal.SIGKILL)
+        killed.update(pid=pid, updates=meta["updates"])
+        return
+    killed["error"] = f"no checkpoint in {partial} within 180 s"
+
+
+def test_sigkilled_worker_is_retried_and_resumes_to_the_uninterrupted_run(
+        local, recipe, ray_address, tmp_path, capfd):
+    run = _run_dir(tmp_path, "long")
+    killed: dict = {}
+    killer = threading.Thread(target=_kill_after_first_checkpoint,
+                              args=(run.with_name("seed0.partial"), killed), daemon=True)
+    killer.start()
+    assert _run(recipe, tmp_path, "--backend", "ray", "--address", ray_address,
+                "--variants", "long") == 0
+    killer.join(timeout=5)
+    out, err = capfd.readouterr()
+    assert "error" not in killed and killed.get("pid"), (killed, err[-3000:])
+    assert LONG_EVERY <= killed["updates"] < LONG_UPDATES  # mid-run, after a checkpoint
+    log = (run.parent / "seed0.log").read_text()
+    assert "ray attempt 1 on " in log and "ray attempt 2 on " in log, log
+    assert f"(pid {killed['pid']}): start" in log and "): resume" in log, log
+    row = next(ln for ln in out.splitlines() if ln.startswith("tiny/long/seed0"))
+    assert row.split()[1:2] == ["ok"] and row.split()[-1] == "2", row  # attempts
+    pd.testing.assert_frame_equal(_metrics(run), _metrics(_run_dir(local, "long")),
+                                  check_exact=True)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["target_steps_used"] == LONG_BUDGET == summary["target_budget"]
+    assert summary["updates"] == LONG_UPDATES
+    final = load_file(str(run / "checkpoint.safetensors"))
+    assert final["target_buffer.obs"].shape[0] == LONG_BUDGET  # exactly the budget
+    assert "Traceback" not in out + err
+
+
+def test_bad_recipe_fails_cleanly(recipe, ray_address, tmp_path, capfd):
+    from test_reliability_support import one_line_error
+
+    # a recipe that does not validate: one line, nothing written, no cluster used
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({**RECIPE, "config": {**RECIPE["config"], "updatez": 3}}))
+    assert _run(bad, tmp_path, "--backend", "ray", "--address", ray_address) == 2
+    one_line_error(capfd.readouterr().err, str(bad), "unknown TransferConfig field 'updatez'")
+    assert not (tmp_path / "runs").exists()
+    # a run that fails for a user error (its source is not a dataset) fails once, in one line,
+    # and the other run still finishes
+    (tmp_path / "datasets" / "arm1-euclid-random-2-s1").mkdir(parents=True)
+    assert _run(recipe, tmp_path, "--backend", "ray", "--address", ray_address,
+                "--variants", "target", "algo") == 2
+    out, err = capfd.readouterr()
+    assert (_run_dir(tmp_path, "target") / "summary.json").exists()
+    assert not _run_dir(tmp_path, "algo").exists()
+    last = one_line_error(err.strip().splitlines()[-1], "1 run(s) failed, e.g. tiny/algo/seed0",
+                          "exit 2: rc-offline transfer: error: ", "not a LeRobot dataset")
+    assert last.startswith("rc-offline run: error: ")
+    row = next(ln for ln in out.splitlines() if ln.startswith("tiny/algo/seed0"))
+    assert row.split()[1] == "FAILED" and row.split()[-1] == "1", row  # no retry
+    log = (_run_dir(tmp_path, "algo").parent / "seed0.log").read_text()
+    assert log.count("ray attempt") == 1, log
+    assert "Traceback" not in out + err + log
+
+
+def test_backend_ray_without_ray_says_how_to_install(recipe, tmp_path, monkeypatch, capfd):
+    from test_reliability_support import one_line_error
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails as if not installed
+    assert _run(recipe, tmp_path, "--backend", "ray") == 2
+    one_line_error(capfd.readouterr().err, "needs Ray", "pip install 'rc-offline[ray]'")
+    assert not (tmp_path / "runs").exists()
