@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 export HF_HUB_OFFLINE ?= 1
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo test lint bench fuzz-long clean
 
 venv: $(STAMP)
 
@@ -27,6 +27,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check rc_offline tests benchmarks
 	$(BIN)/python -m pytest tests -q -p no:cacheprovider --durations=10
+
+# On demand, not in `make test`: every fuzz target with hypothesis's "long" profile (1000
+# examples each instead of 60; see docs/RELIABILITY.md for its last run and wall time).
+fuzz-long: $(STAMP)
+	RC_OFFLINE_HYPOTHESIS_PROFILE=long $(BIN)/python -m pytest tests/test_reliability_fuzz.py \
+		-q -s -p no:cacheprovider --durations=0
 
 lint: $(STAMP)
 	$(BIN)/ruff check rc_offline tests benchmarks

@@ -43,6 +43,8 @@ class _RegisterAfterGymnasium:
     real spec with the loader's ``exec_module`` wrapped so that :func:`register_envs` runs
     once Gymnasium's ``__init__`` has finished."""
 
+    rc_offline_gym_hook = True  # an attribute, not the class: importlib.reload makes a new one
+
     def find_spec(self, fullname: str, path=None, target=None) -> ModuleSpec | None:
         if fullname != "gymnasium":
             return None
@@ -55,17 +57,26 @@ class _RegisterAfterGymnasium:
 
         def exec_then_register(module: ModuleType) -> None:
             exec_module(module)
-            register_envs()
+            try:
+                register_envs()
+            except Exception as err:  # never break `import gymnasium` itself
+                import warnings
+
+                warnings.warn(f"rc_offline: Gymnasium ids not registered ({err})", stacklevel=2)
 
         loader.exec_module = exec_then_register  # this spec's own loader instance only
         return spec
 
 
 def _remove_hook() -> None:
-    sys.meta_path[:] = [f for f in sys.meta_path if not isinstance(f, _RegisterAfterGymnasium)]
+    sys.meta_path[:] = [f for f in sys.meta_path if not _is_hook(f)]
+
+
+def _is_hook(finder: object) -> bool:
+    return getattr(finder, "rc_offline_gym_hook", False) is True
 
 
 if "gymnasium" in sys.modules:
     register_envs()
-elif not any(isinstance(f, _RegisterAfterGymnasium) for f in sys.meta_path):
+elif not any(_is_hook(f) for f in sys.meta_path):
     sys.meta_path.insert(0, _RegisterAfterGymnasium())

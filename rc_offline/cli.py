@@ -1,7 +1,10 @@
 """``rc-offline`` command line: parse and dispatch only.
 
 Each domain module contributes its subcommands through ``add_commands(subparsers)``; a
-handler returns an exit code. User errors (:class:`RcOfflineError`) print one line.
+handler returns an exit code. User errors (:class:`RcOfflineError`) print one line; so do
+the OS errors of writes (disk full, quota, read-only, no permission, I/O error): the write
+paths turn them into :class:`rc_offline.errors.WriteError` naming the output, and any that
+reach this level untranslated get one line from the exception itself (its file, if known).
 """
 
 from __future__ import annotations
@@ -10,7 +13,7 @@ import argparse
 import importlib
 import sys
 
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import RcOfflineError, os_error_line
 
 # Modules that contribute subcommands; each has add_commands(subparsers).
 COMMAND_MODULES = (
@@ -55,6 +58,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"rc-offline {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # OSError, or safetensors' error that hides the errno in its text
+        line = os_error_line(err)
+        if line is None:
+            raise  # a bug: keep its traceback
+        print(f"rc-offline {args.command}: error: {line}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

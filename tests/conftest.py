@@ -126,3 +126,25 @@ def datasets(tmp_path_factory):
     b = write_dataset(rollout_transitions("arm2", "manhattan", "random", episodes=4, seed=1),
                       root / "arm2-manhattan")
     return [str(a), str(b)]
+
+
+@pytest.fixture
+def cli(tmp_path, monkeypatch, capsys):
+    """``cli(argv, *needles)``: runs the CLI from tmp_path, expects exit 2 and one error
+    line holding the needles, and checks that nothing on disk changed."""
+    from test_reliability_support import one_line_error, repo_snapshot, snapshot
+
+    from rc_offline.cli import main
+
+    monkeypatch.chdir(tmp_path)
+
+    def run(argv: list, *needles: str) -> str:
+        capsys.readouterr()
+        before, repo = snapshot(tmp_path), repo_snapshot()
+        assert main([str(a) for a in argv]) == 2
+        line = one_line_error(capsys.readouterr().err, *needles)
+        assert snapshot(tmp_path) == before, "files changed under the temporary directory"
+        assert repo_snapshot() == repo, "the repository's datasets/ or runs/ changed"
+        return line
+
+    return run

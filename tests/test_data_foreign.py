@@ -11,11 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_reliability_support import one_line_error, repo_snapshot, snapshot
+from test_reliability_support import snapshot
 
 from rc_offline.cards import CARDS_DIR, load_robot, load_task
 from rc_offline.cli import main
 from rc_offline.data.buffer import load_dataset
+from rc_offline.errors import RcOfflineError
 
 STEPS, EPISODES = 50, 3  # Reacher-v5's time limit is 50 steps
 REACHER = (load_robot("reacher-v5"), load_task("reacher-v5"))
@@ -71,22 +72,6 @@ def copy(reacher, tmp_path):
     return shutil.copytree(reacher[0], tmp_path / "reacher")
 
 
-@pytest.fixture
-def cli(tmp_path, monkeypatch, capsys):
-    """``cli(argv, *needles)``: exit 2, one error line with the needles, nothing changed."""
-    monkeypatch.chdir(tmp_path)
-
-    def run(argv: list, *needles: str) -> str:
-        capsys.readouterr()
-        before, repo = snapshot(tmp_path), repo_snapshot()
-        assert main([str(a) for a in argv]) == 2
-        line = one_line_error(capsys.readouterr().err, *needles)
-        assert snapshot(tmp_path) == before, "files changed under the temporary directory"
-        assert repo_snapshot() == repo, "the repository's datasets/ or runs/ changed"
-        return line
-
-    return run
-
 
 def test_next_state_is_the_next_frame_and_the_last_frame_is_dropped(reacher):
     root, seen = reacher
@@ -135,6 +120,30 @@ def test_recorded_next_state_is_kept_and_truncation_inferred(small_dataset, tmp_
     for name in ours._TENSORS:
         assert torch.equal(getattr(ours, name), getattr(theirs, name)), name
     assert theirs.truncated.sum() == 6 and theirs.sources[0].cards_given
+
+
+def test_done_at_a_time_limit_is_not_a_termination(small_dataset, tmp_path):
+    """LeRobot's gym recordings set next.done = terminated or truncated; without
+    next.truncated, a done at an episode's end is its time limit."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    ds = shutil.copytree(small_dataset, tmp_path / "done-at-limit")
+    (ds / "meta/rc_offline.json").unlink()
+    info = json.loads((ds / "meta/info.json").read_text())
+    del info["features"]["next.truncated"]
+    (ds / "meta/info.json").write_text(json.dumps(info))
+    for f in (ds / "data").rglob("*.parquet"):
+        table = pq.read_table(f)
+        episode = table["episode_index"].to_numpy()
+        last = np.r_[episode[1:] != episode[:-1], True]
+        column = table.schema.get_field_index("next.done")
+        table = table.set_column(column, "next.done", pa.array(last))
+        pq.write_table(table.drop_columns(["next.truncated"]), f)
+    theirs = load_dataset(ds, cards=(load_robot("arm1"), load_task("euclid")))
+    ours = load_dataset(small_dataset)
+    assert not theirs.done.any()
+    assert torch.equal(theirs.truncated, ours.truncated)
 
 
 def test_annotate_writes_the_cards_into_the_dataset(copy, small_dataset, tmp_path, capsys):
@@ -207,3 +216,18 @@ def test_one_frame_episode_and_unscaled_actions_are_refused(tmp_path, cli):
     record(loud, [3], action_scale=200.0)  # raw torques, not Reacher's [-1, 1]
     cli(["annotate", loud, "--robot", "reacher-v5", "--task", "reacher-v5"],
         "'action' holds values outside [-1, 1]", "robot card 'reacher-v5'")
+
+
+def test_cards_named_like_the_old_defaults_are_taken(small_dataset, tmp_path):
+    """--source-robot arm1 --source-task euclid name cards like any other (their empty
+    defaults mean "the dataset's own")."""
+    from rc_offline.transfer.config import TransferConfig
+    from rc_offline.transfer.sources import load_sources
+
+    ds = shutil.copytree(small_dataset, tmp_path / "arm1-no-cards")
+    (ds / "meta/rc_offline.json").unlink()
+    config = TransferConfig(source=[str(ds)], source_robot="arm1", source_task="euclid")
+    source = load_sources(config, torch.device("cpu"))
+    assert source.name == "arm1/euclid" and len(source.obs) == len(load_dataset(small_dataset))
+    with pytest.raises(RcOfflineError, match="robot and task cards are unknown"):
+        load_sources(TransferConfig(source=[str(ds)]), torch.device("cpu"))

@@ -10,7 +10,6 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from test_reliability_support import one_line_error, repo_snapshot, snapshot
 
 from rc_offline.cli import main
 from rc_offline.data.buffer import load_dataset
@@ -25,22 +24,6 @@ def minari_root(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
     return root
 
-
-@pytest.fixture
-def cli(tmp_path, monkeypatch, capsys):
-    """``cli(argv, *needles)``: exit 2, one error line with the needles, nothing changed."""
-    monkeypatch.chdir(tmp_path)
-
-    def run(argv: list, *needles: str) -> str:
-        capsys.readouterr()
-        before, repo = snapshot(tmp_path), repo_snapshot()
-        assert main([str(a) for a in argv]) == 2
-        line = one_line_error(capsys.readouterr().err, *needles)
-        assert snapshot(tmp_path) == before, "files changed under the temporary directory"
-        assert repo_snapshot() == repo, "the repository's datasets/ or runs/ changed"
-        return line
-
-    return run
 
 
 def env_action_space():

@@ -175,3 +175,18 @@ def test_progress_counts_eta_and_final_table(tmp_path):
     assert table[1].split() == ["tiny/a/seed0", "ok", "51.2", "0.50", "20", "30", "1"]
     assert table[2].split() == ["tiny/b/seed0", "FAILED", "-", "-", "-", "5", "2"]
     assert table[-1] == "tiny/b/seed0: exit 2: rc-offline transfer: error: x"
+
+
+def test_a_run_written_with_the_old_source_card_defaults_still_matches(tmp_path):
+    """source_robot/source_task defaulted to arm1/euclid before "" (the dataset's own cards)
+    meant the same: such a run directory is no run with other settings."""
+    from rc_offline.experiments.runner import _config_diff
+    from rc_offline.transfer.config import TransferConfig
+
+    config = TransferConfig(updates=40)
+    stored = {"seed": 0, **config.resolved(), "source_robot": "arm1", "source_task": "euclid"}
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(stored))
+    assert _config_diff(tmp_path, config, 0) == []
+    stored["source_robot"] = "arm2"
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(stored))
+    assert _config_diff(tmp_path, config, 0) == ["source_robot"]

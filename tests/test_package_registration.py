@@ -21,7 +21,12 @@ assert obs.shape == (10,) and env.unwrapped.robot.name == "arm2", obs
     "import gymnasium.spaces\nimport rc_offline\n",  # gymnasium already there: at once
 ], ids=["rc_offline-first", "gymnasium-first"])
 def test_import_rc_offline_registers_the_env_ids(first):
-    done = subprocess.run([sys.executable, "-c", first + CHECK], capture_output=True, text=True,
+    _python(first + CHECK)
+
+
+def _python(code: str) -> None:
+    """Run ``code`` in a fresh interpreter (imports and sys.meta_path of its own)."""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
 
@@ -32,6 +37,13 @@ def test_the_hook_leaves_once_gymnasium_is_imported():
             "assert len(hooks()) == 1\n"
             "import gymnasium\n"
             "assert hooks() == [], sys.meta_path\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
+    _python(code)
+
+
+def test_reloading_the_package_keeps_one_hook():
+    code = ("import importlib, sys, rc_offline\n"
+            "importlib.reload(rc_offline); importlib.reload(rc_offline)\n"
+            "hooks = lambda: [f for f in sys.meta_path if type(f).__module__ == 'rc_offline']\n"
+            "assert len(hooks()) == 1, sys.meta_path\n" + CHECK +
+            "assert hooks() == [], sys.meta_path\n")
+    _python(code)

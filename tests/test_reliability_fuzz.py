@@ -9,7 +9,8 @@ clean one-line :class:`RcOfflineError` or in a valid load, never another excepti
   random text (``rc_offline.cards.load_robot/load_task``,
   ``rc_offline.experiments.recipes.load_recipe``).
 
-Examples are derandomized (the same on every run, so CI is reproducible) and small.
+Examples are derandomized (the same on every run, so CI is reproducible) and small; each
+target prints how many examples it ran (``pytest -s``), and checks that they all ran.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -29,8 +31,15 @@ from hypothesis import strategies as st
 
 from rc_offline.errors import RcOfflineError
 
-FUZZ = settings(max_examples=60, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+# Profiles: "ci" (the default, 60 examples per target, what `make test` runs) and "long"
+# (1000 per target, `make fuzz-long`), picked with RC_OFFLINE_HYPOTHESIS_PROFILE. Both are
+# derandomized, so a failure found by either is found again by the same command.
+PROFILE_ENV = "RC_OFFLINE_HYPOTHESIS_PROFILE"
+_COMMON = {"deadline": None, "derandomize": True, "database": None,
+           "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
+settings.register_profile("ci", max_examples=60, **_COMMON)
+settings.register_profile("long", max_examples=1000, **_COMMON)
+FUZZ = settings.get_profile(os.environ.get(PROFILE_ENV, "ci"))  # unknown name: InvalidArgument
 DATA = "data/chunk-000/file-000.parquet"
 FILES = [DATA, "meta/info.json", "meta/rc_offline.json"]
 _names = itertools.count()
@@ -50,6 +59,13 @@ json_values = st.recursive(json_scalars, lambda inner: st.one_of(
 def _check(err: RcOfflineError) -> None:
     text = str(err)
     assert text and "\n" not in text, repr(text)
+
+
+def _ran(target: str, examples: int) -> None:
+    """Print how many examples ``target`` ran and fail if far fewer than the profile's: the
+    count recorded in docs/RELIABILITY.md comes from here."""
+    print(f"fuzz {target}: {examples} examples (profile max_examples={FUZZ.max_examples})")
+    assert examples >= 0.8 * FUZZ.max_examples, (target, examples)
 
 
 # -- datasets ---------------------------------------------------------------------------------
@@ -141,7 +157,7 @@ def test_corrupt_datasets_load_or_fail_cleanly(tiny_dataset):
                 outcomes["loaded"] += 1
 
     fuzz()
-    assert sum(outcomes.values()) >= 50, outcomes  # the examples really ran
+    _ran("datasets", sum(outcomes.values()))  # the examples really ran
     assert outcomes["refused"] > outcomes["loaded"] // 4, outcomes  # the fuzzer breaks things
     print(f"corrupt datasets: {outcomes}")
 
@@ -150,10 +166,12 @@ def test_corrupt_mcap_logs_read_or_fail_cleanly(tiny_dataset, tmp_path):
     from rc_offline.data.mcap_io import export_mcap, read_mcap
 
     good = export_mcap(tiny_dataset, tmp_path / "log.mcap").read_bytes()
+    examples = itertools.count()
 
     @FUZZ
     @given(st.randoms(use_true_random=False), st.booleans())
     def fuzz(rnd, truncate):
+        next(examples)
         data = bytearray(good)
         if truncate:
             data = data[:rnd.randrange(len(data))]
@@ -170,6 +188,7 @@ def test_corrupt_mcap_logs_read_or_fail_cleanly(tiny_dataset, tmp_path):
             path.unlink()
 
     fuzz()
+    _ran("mcap", next(examples))
 
 
 # -- cards and recipes ------------------------------------------------------------------------
@@ -213,10 +232,12 @@ def test_random_cards_load_or_fail_cleanly(kind, tmp_path):
                           .read_text())
     goal_keys = ["r_min", "r_max", "angle_min_deg", "angle_max_deg", "sampler"]
     load, cls = (load_robot, RobotCard) if kind == "robots" else (load_task, TaskCard)
+    examples = itertools.count()
 
     @FUZZ
     @given(mutated(base, goal_keys), raw_texts, st.data())
     def fuzz(data, raw, more):
+        next(examples)
         if kind == "tasks" and "goals" in data and isinstance(data["goals"], dict) and \
                 more.draw(st.booleans()):
             data["goals"] = more.draw(mutated(data["goals"], goal_keys))
@@ -232,6 +253,7 @@ def test_random_cards_load_or_fail_cleanly(kind, tmp_path):
                     assert math.isfinite(value)
 
     fuzz()
+    _ran(kind, next(examples))
 
 
 RECIPE = {"id": "fz", "title": "t", "description": "d", "algorithm": "single",
@@ -246,11 +268,13 @@ def test_random_recipes_load_or_fail_cleanly(tmp_path):
     from rc_offline.transfer.config import TransferConfig
 
     fields = list(TransferConfig.__dataclass_fields__)
+    examples = itertools.count()
 
     @FUZZ
     @given(mutated(RECIPE, [], max_ops=1), mutated(RECIPE["variants"]["a"], fields),
            mutated(RECIPE["config"], fields, max_ops=2), raw_texts)
     def fuzz(recipe, variant, config, raw):
+        next(examples)
         if isinstance(recipe.get("variants"), dict):
             recipe["variants"] = {**recipe["variants"], "a": variant}
         if isinstance(recipe.get("config"), dict):
@@ -264,6 +288,7 @@ def test_random_recipes_load_or_fail_cleanly(tmp_path):
             assert isinstance(loaded, LoadedRecipe) and loaded.configs
 
     fuzz()
+    _ran("recipes", next(examples))
 
 
 @pytest.mark.parametrize("item", [{"robot": "arm1"}, ["arm1-euclid-random-2"]])

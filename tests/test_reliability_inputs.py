@@ -19,7 +19,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import yaml
-from test_reliability_support import one_line_error, repo_snapshot, snapshot
 
 from rc_offline.cli import main
 
@@ -27,23 +26,6 @@ DATA = "data/chunk-000/file-000.parquet"
 TINY = ["--updates", "20", "--batch-size", "32", "--eval-every", "10", "--eval-episodes", "2",
         "--start-updates", "5", "--device", "cpu", "--quiet"]
 
-
-@pytest.fixture
-def cli(tmp_path, monkeypatch, capsys):
-    """``cli(argv, *needles)``: runs the CLI from tmp_path, expects exit 2 and one error
-    line holding the needles, and checks that nothing on disk changed."""
-    monkeypatch.chdir(tmp_path)
-
-    def run(argv: list[str], *needles: str) -> str:
-        capsys.readouterr()
-        before, repo = snapshot(tmp_path), repo_snapshot()
-        assert main([str(a) for a in argv]) == 2
-        line = one_line_error(capsys.readouterr().err, *needles)
-        assert snapshot(tmp_path) == before, "files changed under the temporary directory"
-        assert repo_snapshot() == repo, "the repository's datasets/ or runs/ changed"
-        return line
-
-    return run
 
 
 @pytest.fixture

@@ -98,3 +98,33 @@ def test_mp4_round_trip_and_bad_files(tmp_path):
     for name, message in (("junk.mp4", "not a readable MP4 video"), ("none.mp4", "not found")):
         with pytest.raises(RcOfflineError, match=message):
             read_mp4(tmp_path / name)
+
+
+@pytest.mark.parametrize("gl", ["glfw-no-display", "broken-libegl"])
+def test_a_machine_that_cannot_render_still_finishes_the_run(small_dataset, tmp_path, gl):
+    """No usable GL platform (GLFW with no display; an EGL library that does not load, as on
+    a node without Mesa): one warning line, the run and its summary are complete, no video."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "no-gl"
+    if gl == "glfw-no-display":
+        env = {**os.environ, "MUJOCO_GL": "glfw", "DISPLAY": "", "WAYLAND_DISPLAY": ""}
+    else:  # an empty file where the dynamic loader looks first for libEGL
+        libs = tmp_path / "lib"
+        libs.mkdir()
+        for name in ("libEGL.so", "libEGL.so.1"):
+            (libs / name).write_bytes(b"")
+        env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}  # the run picks EGL
+        env["LD_LIBRARY_PATH"] = str(libs)
+    done = subprocess.run([sys.executable, "-m", "rc_offline.cli", "transfer", "--source",
+                           str(small_dataset), "--robot", "arm2", "--task", "euclid",
+                           "--out", str(out), *TINY], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    warnings = [line for line in done.stderr.splitlines() if "no policy video" in line]
+    assert len(warnings) == 1 and "cannot render headless" in warnings[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["final_score"] is not None and "policy_video" not in summary
+    assert not list(out.glob("*.mp4"))

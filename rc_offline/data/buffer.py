@@ -136,6 +136,13 @@ class TransitionBuffer:
         idx = idx.to(self.device)
         return TransitionBatch(*(getattr(self, k)[idx] for k in TransitionBatch._fields))
 
+    def episode_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Index of each episode's first transition, and the same with len(self) appended
+        (episode k spans bounds[k]:bounds[k + 1]); episodes are contiguous runs."""
+        ep = self.episode_index.cpu().numpy()
+        starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+        return starts, np.r_[starts, len(ep)]
+
     def episode_returns(self) -> torch.Tensor:
         """Undiscounted return of every (dataset, episode), in buffer order."""
         key = self.dataset_id * (int(self.episode_index.max()) + 1) + self.episode_index

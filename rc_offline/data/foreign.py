@@ -10,8 +10,9 @@ from Gymnasium's Reacher-v5) may lack two things rc-offline's own datasets have:
   store the next state only as the next frame. Without ``next.observation.state`` the next
   state of frame i is frame i+1 of the same episode, and the last frame of each episode,
   whose next state was never recorded, is dropped; the transition before it ends the
-  episode as truncated. Without ``next.truncated`` the last frame of each episode that did
-  not terminate (``next.done``) is a truncation.
+  episode as truncated. Without ``next.truncated`` the end of each episode is a truncation,
+  ``next.done`` there included: rc-offline's tasks never terminate, and LeRobot's gym
+  recordings set ``next.done`` on a time limit too.
 
 What must fit the cards is checked first, one line per misfit: the observation is the 10
 numbers of every reacher world (``lerobot_io.OBSERVATION_NAMES``, in that order: the
@@ -121,7 +122,6 @@ def derive_transitions(root: Path, cols: dict[str, np.ndarray]) -> dict[str, np.
     n = len(cols["observation.state"])
     last = episode_ends(root, cols["episode_index"], cols["frame_index"])
     done = cols["next.done"]
-    cut = cols.get("next.truncated", np.zeros(n, dtype=bool))
     if "next.observation.state" in cols:
         keep, end = np.ones(n, dtype=bool), last
         next_obs = cols["next.observation.state"]
@@ -135,12 +135,13 @@ def derive_transitions(root: Path, cols: dict[str, np.ndarray]) -> dict[str, np.
                 "next.observation.state")
         keep, end = ~last, np.r_[last[1:], False]  # the frame before the last one
         next_obs = np.r_[cols["observation.state"][1:], cols["observation.state"][-1:]]
-    # a frame flagged done and truncated is a time limit (LeRobot's gym recordings set
-    # next.done on truncation too); an episode's data that ends without termination was cut
-    truncated = cut | (end & ~done)
+    # a frame flagged done and truncated is a time limit; without next.truncated an
+    # episode's end is one (see the module docstring), and data that ends unterminated was cut
+    time_limit = cols.get("next.truncated", end)
+    terminal = done & ~time_limit
     out = {"observation.state": cols["observation.state"], "action": cols["action"],
            "next.observation.state": next_obs, "next.reward": cols["next.reward"],
-           "next.done": done & ~cut, "next.truncated": truncated}
+           "next.done": terminal, "next.truncated": time_limit | (end & ~terminal)}
     out.update({k: cols[k] for k in ("episode_index", "frame_index", "timestamp")})
     return {k: np.ascontiguousarray(v[keep]) for k, v in out.items()}
 

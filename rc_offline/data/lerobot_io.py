@@ -17,13 +17,17 @@ streaming encoder (frames are encoded in a thread as they are added, no PNGs on 
 :class:`FrameSource` (``rc_offline.envs.render.DatasetFrames``) one at a time.
 
 Atomicity: everything is written into ``.NAME.partial-PID`` beside the destination and
-renamed at the end; a lock file ``.NAME.lock`` keeps a second writer out.
+renamed at the end; a lock file ``.NAME.lock`` keeps a second writer out. A write the file
+system refuses (disk full, quota, read-only, I/O error: pyarrow's and lerobot's ``OSError``)
+removes the partial folder and leaves as one :class:`~rc_offline.errors.WriteError` line
+naming the destination.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import shutil
@@ -45,7 +49,7 @@ from rc_offline.cards import (
     task_from_dict,
 )
 from rc_offline.data.transitions import Transitions
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import AGAIN, RcOfflineError, fix_for, write_errno, writing
 from rc_offline.locks import lock_pid, pid_alive
 
 CODEBASE_VERSION = "v3.0"
@@ -151,7 +155,7 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
     except OSError as err:  # e.g. --out under a regular file, or a read-only file system
         raise RcOfflineError(f"{out_dir}: cannot create the output directory "
                              f"({err.strerror or err.__class__.__name__}); choose a writable "
-                             "--out") from None
+                             f"--out{_or_fix(err)}") from None
     for _ in range(2):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -166,9 +170,13 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
         except OSError as err:
             raise RcOfflineError(f"{out_dir}: cannot write in {path.parent} "
                                  f"({err.strerror or err.__class__.__name__}); choose a "
-                                 "writable --out") from None
-        with os.fdopen(fd, "w") as f:
-            f.write(str(os.getpid()))
+                                 f"writable --out{_or_fix(err)}") from None
+        try:
+            with writing(out_dir), os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+        except BaseException:
+            path.unlink(missing_ok=True)  # a lock without its pid would block the next writer
+            raise
         break
     else:
         raise RcOfflineError(f"{path}: cannot take the writer lock; delete it and retry")
@@ -183,6 +191,13 @@ def writer_lock(out_dir: Path) -> Iterator[Path]:
                 folder.rmdir()  # only if empty
             except OSError:
                 break
+
+
+def _or_fix(err: OSError) -> str:
+    """``' or FIX'`` for an error where another --out is not the only way out (a full disk
+    can be freed), else ''."""
+    code = write_errno(err)
+    return f" or {fix_for(code)}" if code in (errno.ENOSPC, errno.EDQUOT, errno.EIO) else ""
 
 
 def _remove_stale_partials(out_dir: Path) -> None:
@@ -479,7 +494,9 @@ def write_dataset(transitions: Transitions, out_dir: str | Path, repo_id: str | 
         check_repo_id(repo_id)
     repo_id = repo_id or default_repo_id(out_dir)
     bounds = episode_bounds(transitions)
-    with writer_lock(out_dir), sigterm_as_interrupt():
+    # writing() is outside the try below: its cleanup has run (and freed the space) by the
+    # time an OS error becomes the one line
+    with writer_lock(out_dir), sigterm_as_interrupt(), writing(out_dir, AGAIN):
         check_free(out_dir, overwrite)
         _remove_stale_partials(out_dir)
         tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
@@ -565,6 +582,11 @@ def _replace(tmp: Path, out_dir: Path) -> None:
         old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
         shutil.rmtree(old, ignore_errors=True)
         os.replace(out_dir, old)
-    os.replace(tmp, out_dir)
+    try:
+        os.replace(tmp, out_dir)
+    except BaseException:
+        if old is not None:  # put the replaced dataset back: --overwrite never loses it
+            os.replace(old, out_dir)
+        raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)

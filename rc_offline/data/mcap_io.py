@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import AGAIN, RcOfflineError, writing
 
 PREFIX = "/rc_offline"
 METADATA_NAME = "rc_offline"
@@ -74,9 +74,6 @@ def stream_schemas(observation_names: list[str], action_names: list[str]) -> dic
 def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False,
                 progress: Callable[[int], None] | None = None) -> Path:
     """Write ``dataset`` (a directory or local repo id) to the MCAP file ``out``."""
-    from mcap.writer import CompressionType, Writer
-
-    from rc_offline.data import foxglove
     from rc_offline.data.buffer import load_dataset
 
     out = Path(out)
@@ -84,15 +81,33 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
         raise RcOfflineError(f"{out}: already exists; pass --overwrite or choose another file")
     buf = load_dataset(dataset, observation_names=None)
     (source,) = buf.sources
-    meta = source.metadata
-    fps = source.fps
+
+    tmp = out.with_name(f".{out.name}.partial")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        f = open(tmp, "wb")  # noqa: SIM115 - closed by the with below
+    except OSError as err:  # e.g. an output under a regular file, a read-only file system
+        raise RcOfflineError(f"{out}: cannot write the MCAP file "
+                             f"({err.strerror or err.__class__.__name__}); choose a writable "
+                             "output path") from None
+    # the temp file is removed before a refused write (full disk, ...) becomes one line
+    with writing(out, AGAIN):
+        _write_log(f, tmp, out, buf, source, progress)
+    return out
+
+
+def _write_log(f, tmp: Path, out: Path, buf, source, progress) -> None:
+    """The MCAP log of ``buf`` into the open temp file ``f``, renamed to ``out`` when whole."""
+    from mcap.writer import CompressionType, Writer
+
+    from rc_offline.data import foxglove
+
+    meta, fps = source.metadata, source.fps
     obs, act = buf.observation.numpy(), buf.action.numpy()
     nxt, rew = buf.next_observation.numpy(), buf.reward.numpy()
     done, trunc = buf.done.numpy(), buf.truncated.numpy()
     ep, fr, ts = buf.episode_index.numpy(), buf.frame_index.numpy(), buf.timestamp.numpy()
-    n = len(buf)
-    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
-    bounds = np.r_[starts, n]
+    starts, bounds = buf.episode_bounds()
     # log time: episode start (frames laid end to end) + the stored timestamp, snapped to
     # the 1/fps grid (float32 timestamps are off by up to ~100 ns; LeRobot checks the grid)
     first = np.repeat(starts, np.diff(bounds)).astype(np.int64)
@@ -105,15 +120,6 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
     rew_l, done_l, trunc_l = rew.tolist(), done.tolist(), trunc.tolist()
     ep_l, fr_l, ts_l, log_l = ep.tolist(), fr.tolist(), ts.tolist(), log_ns.tolist()
     dumps = json.JSONEncoder(separators=(",", ":")).encode
-
-    tmp = out.with_name(f".{out.name}.partial")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        f = open(tmp, "wb")  # noqa: SIM115 - closed by the with below
-    except OSError as err:  # e.g. an output under a regular file, a read-only file system
-        raise RcOfflineError(f"{out}: cannot write the MCAP file "
-                             f"({err.strerror or err.__class__.__name__}); choose a writable "
-                             "output path") from None
     try:
         with f:
             writer = Writer(f, compression=CompressionType.ZSTD)
@@ -170,7 +176,6 @@ def export_mcap(dataset: str | Path, out: str | Path, *, overwrite: bool = False
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return out
 
 
 def read_mcap(path: str | Path):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import shutil
@@ -35,7 +36,7 @@ import numpy as np
 from rc_offline.cards import RobotCard, TaskCard, card_dict, load_robot, load_task
 from rc_offline.data.lerobot_io import ACTION_NAMES, OBSERVATION_NAMES, card_description
 from rc_offline.data.transitions import Transitions
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import RcOfflineError, as_write_error, write_errno
 
 METADATA_KEY = "rc_offline"
 OBS_DIM, ACTION_DIM = len(OBSERVATION_NAMES), len(ACTION_NAMES)
@@ -79,9 +80,7 @@ def _episode_buffers(buf) -> list:
     obs, nxt = buf.observation.numpy(), buf.next_observation.numpy()
     act, rew = buf.action.numpy(), buf.reward.numpy()
     done, trunc, ep = buf.done.numpy(), buf.truncated.numpy(), buf.episode_index.numpy()
-    n = len(buf)
-    starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
-    bounds = np.r_[starts, n]
+    starts, bounds = buf.episode_bounds()
     inside = np.r_[ep[1:] == ep[:-1], False]  # transitions followed by one of their episode
     differs = inside & np.r_[(nxt[:-1] != obs[1:]).any(1), False]
     if differs.any():
@@ -193,6 +192,9 @@ def export_minari(dataset: str | Path, dataset_id: str, *, overwrite: bool = Fal
         _move_into_place(tmp_root, root, dataset_id)
         done = True
     except OSError as err:
+        if write_errno(err) in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO):
+            # the folder is writable but the disk refused: say what frees it, not another path
+            raise as_write_error(err, dest) from None
         raise RcOfflineError(f"{root}: cannot write the Minari dataset "
                              f"({err.strerror or err.__class__.__name__}); set "
                              "MINARI_DATASETS_PATH to a writable folder") from None

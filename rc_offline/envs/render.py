@@ -70,6 +70,12 @@ def check_image_size(size: int, flag: str = "--camera-size") -> int:
     return size
 
 
+def _cannot_render(err: Exception) -> RcOfflineError:
+    return RcOfflineError(f"cannot render headless ({err.__class__.__name__}: "
+                          f"{str(err)[:120]}); rendering needs an EGL library (Mesa libEGL) "
+                          "and MUJOCO_GL=egl")
+
+
 class PoseRenderer:
     """Renders the named cameras of one robot card at recorded joint positions.
 
@@ -79,7 +85,10 @@ class PoseRenderer:
 
     def __init__(self, robot, cameras: Sequence[str], size: int,
                  goal_radius: float | None = None):
-        use_egl()
+        try:
+            use_egl()  # mujoco.egl needs the EGL library: missing on macOS and bare nodes
+        except Exception as err:
+            raise _cannot_render(err) from None
         import mujoco
 
         from rc_offline.cards import load_robot
@@ -94,9 +103,7 @@ class PoseRenderer:
         try:
             self._renderer = mujoco.Renderer(self.model, size, size)
         except Exception as err:  # no EGL library, no display: say what is missing
-            raise RcOfflineError(
-                f"cannot render headless ({err.__class__.__name__}: {str(err)[:120]}); "
-                "rendering needs an EGL library (Mesa libEGL) and MUJOCO_GL=egl") from None
+            raise _cannot_render(err) from None
 
     def render(self, qpos: np.ndarray) -> dict[str, np.ndarray]:
         import mujoco

@@ -36,7 +36,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import RcOfflineError, os_error_line
 from rc_offline.experiments.recipes import DatasetSpec
 from rc_offline.experiments.runner import (
     POLL_S,
@@ -95,8 +95,8 @@ def connected(ray: ModuleType, address: str | None, jobs: int | None) -> Iterato
         if address:
             ray.init(address=address, **common)
         else:
-            ray.init(address="local", num_cpus=jobs or os.cpu_count(), include_dashboard=False,
-                     **common)
+            # num_cpus=None lets Ray count the CPUs itself (it reads cgroup limits)
+            ray.init(address="local", num_cpus=jobs, include_dashboard=False, **common)
     except (ConnectionError, ValueError, RuntimeError, TimeoutError) as err:
         if not address:
             raise RcOfflineError(f"cannot start a local Ray instance ({_one_line(err)})") \
@@ -166,8 +166,8 @@ def collect_task(spec: DatasetSpec, path: str, cwd: str) -> str:
         collect_dataset(spec, Path(path), log=lambda line: None)
     except RcOfflineError as err:
         return f"source dataset {path}: {err}"
-    except OSError as err:
-        return f"source dataset {path}: {err}"
+    except OSError as err:  # what write_dataset did not translate: still one line
+        return f"source dataset {path}: {os_error_line(err) or err}"
     return ""
 
 
@@ -186,7 +186,7 @@ def run_task(job: Job, cwd: str, board, *datasets: str) -> RunResult:
     start = time.perf_counter()
     if (job.spec.out_dir / "summary.json").exists():  # the last attempt died after finishing
         result = run_result(job.spec, 0, 0.0, job.log_path)
-        return dataclasses.replace(result, attempts=attempt)
+        return dataclasses.replace(result, attempts=max(attempt, 1))
     lock = partial_path(job.spec.out_dir) / ".lock"
     if attempt > 1:
         # Ray retries only after the last attempt's worker died, and the driver's run lock
@@ -196,7 +196,7 @@ def run_task(job: Job, cwd: str, board, *datasets: str) -> RunResult:
     mode = decide_mode(job.spec, notes.append)
     header = [f"ray attempt {attempt or '?'} on {host} (pid {os.getpid()}): {mode}", *notes]
     result = run_in_this_process(dataclasses.replace(job, mode=mode), header,
-                                 append=attempt > 1)
+                                 append=attempt != 1)  # unknown (0): keep earlier logs
     if lock_pid(lock) == os.getpid():
         # this worker outlives the run: its pid in .lock must not look like a live writer
         lock.unlink(missing_ok=True)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import json
 import math
 import os
@@ -90,7 +91,15 @@ def _config_diff(run_dir: Path, config: TransferConfig, seed: int) -> list[str]:
     except (OSError, yaml.YAMLError):
         return ["config.yaml"]
     wanted = {"seed": seed, **config.resolved()}
-    return sorted(k for k in wanted if stored.get(k) != wanted[k])
+    return sorted(k for k in wanted if not _same_setting(k, stored.get(k), wanted[k]))
+
+
+# settings whose default changed to a value meaning the same: (old default, new default)
+LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", "")}
+
+
+def _same_setting(key: str, stored, wanted) -> bool:
+    return stored == wanted or LEGACY_DEFAULTS.get(key) == (stored, wanted)
 
 
 @dataclasses.dataclass
@@ -275,19 +284,58 @@ def run_in_this_process(job: Job, header: list[str] | None = None,
     import traceback
 
     from rc_offline.cli import main
+    from rc_offline.errors import as_write_error
 
-    job.log_path.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with job.log_path.open("a" if append else "w") as fh, contextlib.redirect_stdout(fh), \
-            contextlib.redirect_stderr(fh):
+    try:
+        job.log_path.parent.mkdir(parents=True, exist_ok=True)
+        fh = job.log_path.open("a" if append else "w")
+    except OSError as err:  # a full or read-only runs dir: fail the run once, with one line
+        failed = as_write_error(err, job.log_path, "run rc-offline run again")
+        if failed is None:
+            raise
+        return RunResult(job.spec, False, 0.0, error=str(failed))
+    tee = _LastLine(fh)
+    with contextlib.closing(tee), contextlib.redirect_stdout(tee), \
+            contextlib.redirect_stderr(tee):
         for line in header or []:
             print(line, flush=True)
         try:
             code = main(transfer_args(job))
+        except SystemExit as stop:  # argparse: a user error, exit 2 as in a child process
+            code = stop.code if isinstance(stop.code, int) else 2
         except Exception:
             traceback.print_exc()
             code = 1
-    return run_result(job.spec, code, time.perf_counter() - start, job.log_path)
+    result = run_result(job.spec, code, time.perf_counter() - start, job.log_path)
+    if not result.ok and tee.lost and tee.last:  # the log missed the error line: say it here
+        result = dataclasses.replace(result, error=f"exit {code}: {tee.last}")
+    return result
+
+
+class _LastLine(io.TextIOBase):
+    """An in-process run's stdout and stderr: into its log, and the last line kept here, so
+    the driver still gets the run's one-line error when the disk is too full to log it."""
+
+    def __init__(self, fh) -> None:
+        self.fh, self.last, self.lost = fh, "", False
+
+    def write(self, text: str) -> int:
+        lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+        if lines:
+            self.last = lines[-1]
+        if not self.lost:
+            try:
+                self.fh.write(text)
+                self.fh.flush()
+            except OSError:
+                self.lost = True  # a refused log write must not become the run's error
+        return len(text)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.fh.close()
+        super().close()
 
 
 def _launch(job: Job) -> None:

@@ -41,17 +41,54 @@ def default_out(config, seed: int) -> Path:
     return Path("runs") / f"{kind}-{config.robot}-{config.task}-b{config.budget}-s{seed}"
 
 
+def partial_of(path: Path) -> Path:
+    """The ``NAME.partial`` directory a run at ``path`` (finished name or partial) lives in
+    while it runs."""
+    from rc_offline.transfer.rundir import PARTIAL, finished_path
+
+    final = finished_path(Path(path))
+    return final.with_name(final.name + PARTIAL)
+
+
+def after_write_error(partial: Path) -> str:
+    """What to run once a failed write (full disk, ...) is fixed: resume the run where its
+    directory survived (it has a checkpoint, or it is a resumed run), else start it again."""
+    from rc_offline.transfer.rundir import CHECKPOINT
+
+    if (partial / CHECKPOINT).exists():
+        return f"continue from its last checkpoint with rc-offline transfer --resume {partial}"
+    if (partial / "config.yaml").exists():
+        return f"continue with rc-offline transfer --resume {partial}"
+    return "run the same transfer again (no checkpoint had been written, so nothing was kept)"
+
+
 def cmd_transfer(args: argparse.Namespace) -> int:
+    from rc_offline.errors import as_write_error, release_frames
     from rc_offline.transfer.single import resume_transfer, run_transfer
 
-    if args.resume is not None:
-        path, summary = resume_transfer(args.resume, progress=not args.quiet,
-                                        video=args.video)
-    else:
-        config = config_from_args(args)
-        out = args.out or default_out(config, args.seed)
-        path, summary = run_transfer(config, args.seed, out, overwrite=args.overwrite,
-                                     progress=not args.quiet, video=args.video)
+    partial = None
+    try:
+        if args.resume is not None:
+            partial = partial_of(args.resume)
+            path, summary = resume_transfer(args.resume, progress=not args.quiet,
+                                            video=args.video)
+        else:
+            config = config_from_args(args)
+            out = args.out or default_out(config, args.seed)
+            partial = partial_of(out)
+            path, summary = run_transfer(config, args.seed, out, overwrite=args.overwrite,
+                                         progress=not args.quiet, video=args.video)
+    except Exception as err:
+        # one place for every write of a run (config, metrics, checkpoint, plots, video,
+        # summary, online source rollouts): the run's own files say the failing path, a
+        # library's OSError (matplotlib's savefig) its filename, else the run directory
+        if partial is None:
+            raise
+        failed = as_write_error(err, getattr(err, "filename", None) or partial)
+        if failed is None:
+            raise
+        release_frames(err)  # a Ray worker lives on: close what the failed write held open
+        raise failed.instead(after_write_error(partial)) from None
     print(f"run: {path}")
     print(f"target {summary['target_world']}: normalised score {summary['final_score']:.1f}, "
           f"success {summary['final_success']:.2f}, return {summary['final_return']:.2f} "
@@ -80,9 +117,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     score = references(robot, task, args.episodes).score(result.mean_return)
     video = {}
     if args.video:
+        from rc_offline.errors import writing
         from rc_offline.transfer.rundir import write_policy_video
 
-        video = write_policy_video(args.run, ActorPolicy(agent.act), robot, task)
+        with writing(args.run, f"run rc-offline evaluate {args.run} --video again",
+                     override=True):
+            video = write_policy_video(args.run, ActorPolicy(agent.act), robot, task)
     print(json.dumps({"world": f"{robot}/{task}", "normalised_score": round(score, 2),
                       **result.as_dict(), **video}))
     return 0

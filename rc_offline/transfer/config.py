@@ -50,8 +50,10 @@ class TransferConfig:
     source_envs: int = spec("source worlds stepped together in online mode", 8, min=1)
     source_steps_per_update: float = spec("online source transitions per SAC update", 1.0,
                                           min=0.0)
-    source_robot: str = spec("source robot card (read from the dataset when offline)", "arm1")
-    source_task: str = spec("source task card (read from the dataset when offline)", "euclid")
+    source_robot: str = spec("robot card (name or YAML path) of a source dataset without "
+                             "meta/rc_offline.json; empty: the dataset's own", "")
+    source_task: str = spec("task card (name or YAML path) of a source dataset without "
+                            "meta/rc_offline.json; empty: the dataset's own", "")
     robot: str = spec("target robot card", "arm2")
     task: str = spec("target task card", "manhattan")
     budget: int = spec("target environment steps the learner may take (0 only without "

@@ -3,11 +3,17 @@
 A run in progress lives in ``NAME.partial/``; only a finished run is renamed to ``NAME/``, so
 a directory without ``.partial`` is always complete, and ``--resume NAME.partial`` continues.
 Checkpoints are safetensors + JSON: nothing is ever unpickled.
+
+Every write here is whole or not at all (temp file + rename, or a metrics row cut back on
+failure), and an OS error of a write (disk full, read-only, ...) leaves as the one-line
+:class:`~rc_offline.errors.WriteError` naming the file; ``transfer`` adds how to resume.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import os
 import shutil
@@ -18,7 +24,7 @@ import yaml
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
-from rc_offline.errors import RcOfflineError
+from rc_offline.errors import RcOfflineError, WriteError, fix_for, write_errno, writing
 from rc_offline.locks import lock_pid, pid_alive
 
 PARTIAL = ".partial"
@@ -27,10 +33,19 @@ CHECKPOINT_META = "checkpoint.json"
 META_KEY = "rc_offline"  # safetensors header entry holding the checkpoint's JSON metadata
 
 
+# what a run's files should be written again with, until `transfer` says better (resume)
+RUN_AGAIN = "run the transfer again"
+
+
 def _atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with writing(path, RUN_AGAIN):
+        try:
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # no stray temp file, and its space back
+            raise
 
 
 def live_writer(run: Path) -> int:
@@ -73,9 +88,15 @@ class RunDirectory:
         try:
             partial.mkdir(parents=True)
         except OSError as err:
-            raise RcOfflineError(f"{partial}: cannot create run directory ({err.strerror})") from None
-        lock = partial / ".lock"
-        lock.write_text(str(os.getpid()))
+            code = write_errno(err)
+            fix = f"; {fix_for(code)}, then {RUN_AGAIN}" if code else ""
+            raise RcOfflineError(f"{partial}: cannot create run directory ({err.strerror})"
+                                 f"{fix}") from None
+        try:
+            _write_lock(partial)
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)  # nothing but the lock was in it
+            raise
         return cls(partial)
 
     @classmethod
@@ -90,7 +111,7 @@ class RunDirectory:
         _refuse_live(path)
         run = cls(path)
         run.read_config()  # a damaged config.yaml fails here, before anything is written
-        (path / ".lock").write_text(str(os.getpid()))  # this process writes it from now on
+        _write_lock(path)  # this process writes it from now on
         return run
 
     # -- config -------------------------------------------------------------------------
@@ -112,14 +133,16 @@ class RunDirectory:
         return self.path / "metrics.csv"
 
     def append_metrics(self, row: dict) -> None:
+        """One row (and the header, for the first), fsynced; a row the disk could not take
+        is cut off again, so metrics.csv never ends in half a row."""
         new = not self.metrics_path.exists()
-        with self.metrics_path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(row))
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-            fh.flush()
-            os.fsync(fh.fileno())
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=list(row))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+        with writing(self.metrics_path, RUN_AGAIN):
+            _append_whole(self.metrics_path, text.getvalue().encode())
 
     def last_metrics(self) -> dict[str, float | None]:
         """The last metrics.csv row, numbers as floats ({} if none)."""
@@ -130,15 +153,21 @@ class RunDirectory:
         return {k: float(v) if v else None for k, v in rows[-1].items()} if rows else {}
 
     def truncate_metrics(self, updates: int) -> None:
-        """Drop rows logged after the checkpoint a resumed run continues from."""
+        """Drop rows logged after the checkpoint a resumed run continues from (in one atomic
+        replace: a full disk here must not lose the rows before the checkpoint)."""
         if not self.metrics_path.exists():
             return
         with self.metrics_path.open() as fh:
             rows = list(csv.DictReader(fh))
         keep = [r for r in rows if int(r["updates"]) <= updates]
-        self.metrics_path.unlink()
-        for r in keep:
-            self.append_metrics(r)
+        if not keep:
+            self.metrics_path.unlink()
+            return
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=list(keep[0]))
+        writer.writeheader()
+        writer.writerows(keep)
+        _atomic_write_text(self.metrics_path, text.getvalue())
 
     # -- checkpoint -----------------------------------------------------------------------
     def save_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
@@ -146,9 +175,15 @@ class RunDirectory:
         one step, so a crash mid-save leaves the previous checkpoint intact and never pairs
         new tensors with old metadata. ``checkpoint.json`` is a readable copy of the header."""
         tmp = self.path / (CHECKPOINT + ".tmp")
-        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp),
-                  metadata={META_KEY: json.dumps(meta)})
-        os.replace(tmp, self.path / CHECKPOINT)
+        # safetensors' error for a full disk is a SafetensorError with the errno in its text
+        with writing(self.path / CHECKPOINT, RUN_AGAIN):
+            try:
+                save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()},
+                          str(tmp), metadata={META_KEY: json.dumps(meta)})
+                os.replace(tmp, self.path / CHECKPOINT)
+            except BaseException:
+                tmp.unlink(missing_ok=True)  # the last good checkpoint stays as it was
+                raise
         _atomic_write_text(self.path / CHECKPOINT_META, json.dumps(meta))
 
     def load_checkpoint(self) -> tuple[dict[str, torch.Tensor], dict]:
@@ -160,11 +195,36 @@ class RunDirectory:
         (self.path / ".lock").unlink(missing_ok=True)
         final = finished_path(self.path)
         if final != self.path:
-            if final.exists():
-                shutil.rmtree(final)
-            os.replace(self.path, final)
+            with writing(final, RUN_AGAIN):
+                if final.exists():
+                    shutil.rmtree(final)
+                os.replace(self.path, final)
             self.path = final
         return final
+
+
+def _write_lock(run: Path) -> None:
+    """``run/.lock`` holding this process's pid (who writes the run)."""
+    _atomic_write_text(run / ".lock", str(os.getpid()))
+
+
+def _append_whole(path: Path, data: bytes) -> None:
+    """Append ``data`` to ``path`` and fsync, or leave the file as it was: unbuffered, so a
+    failed write leaves nothing queued that a later close would try again."""
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        end = os.fstat(fd).st_size
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        except BaseException:
+            with contextlib.suppress(OSError):  # if even this fails, resume drops the row
+                os.ftruncate(fd, end)
+            raise
+    finally:
+        os.close(fd)
 
 
 def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
@@ -227,8 +287,10 @@ def write_policy_video(run: Path, policy, robot, task, episodes: int = VIDEO_EPI
     stem = video_stem(robot.name, task.name)
     with PoseRenderer(robot, [VIDEO_CAMERA], size, goal_radius=task.success_threshold) as r:
         frames = [r.render(q)[VIDEO_CAMERA] for q in poses.reshape(-1, poses.shape[-1])]
-    write_mp4(frames, Path(run) / f"{stem}.mp4", fps_of(robot))
-    write_png(frames[poses.shape[1] - 1], Path(run) / f"{stem}.png")
+    with writing(Path(run) / f"{stem}.mp4", RUN_AGAIN):  # temp files: removed on failure
+        write_mp4(frames, Path(run) / f"{stem}.mp4", fps_of(robot))
+    with writing(Path(run) / f"{stem}.png", RUN_AGAIN):
+        write_png(frames[poses.shape[1] - 1], Path(run) / f"{stem}.png")
     return {"video": f"{stem}.mp4", "still": f"{stem}.png", "episodes": episodes,
             "size": size, "seconds": round(time.perf_counter() - start, 3)}
 
@@ -243,8 +305,12 @@ def final_policy_video(rundir: RunDirectory, run, summary: dict) -> None:
 
     try:
         video = write_policy_video(rundir.path, ActorPolicy(run.agent.act), run.robot, run.task)
-    except RcOfflineError as err:
-        print(f"rc-offline transfer: warning: no policy video ({err})", file=sys.stderr)
+    except WriteError:
+        raise  # a full disk is not a missing renderer: the run fails, to be resumed
+    except Exception as err:  # no renderer, no codec: the trained policy must not be lost
+        reason = str(err) if isinstance(err, RcOfflineError) else \
+            f"{err.__class__.__name__}: {str(err)[:160]}"
+        print(f"rc-offline transfer: warning: no policy video ({reason})", file=sys.stderr)
         return
     video.pop("seconds")  # wall-clock: a resumed run's summary equals an uninterrupted one's
     summary["policy_video"] = video

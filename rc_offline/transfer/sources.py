@@ -94,15 +94,11 @@ def ensure_default_source(path: Path, quiet: bool = False) -> None:
 
 
 def _flag_card(config: TransferConfig, kind: str) -> RobotCard | TaskCard | None:
-    """The card ``--source-robot`` / ``--source-task`` names, or None where the flag is at its
-    default. The defaults (arm1, euclid) predate datasets without cards and count as not
-    given, so such a dataset is never read as arm1/euclid by accident (``rc-offline
-    annotate`` writes those cards in)."""
+    """The card ``--source-robot`` / ``--source-task`` names, or None where it names none."""
     from rc_offline.cards import load_robot, load_task
 
-    field = f"source_{kind}"
-    value = getattr(config, field)
-    if value == TransferConfig.__dataclass_fields__[field].default:
+    value = getattr(config, f"source_{kind}")
+    if not value:
         return None
     try:
         return (load_robot if kind == "robot" else load_task)(value)
@@ -133,9 +129,8 @@ def _refuse_unknown_cards(sources: list[str]) -> None:
         if (root / "meta" / "info.json").exists() and not (root / RC_META_PATH).exists():
             raise RcOfflineError(
                 f"{root}: no {RC_META_PATH}, so its robot and task cards are unknown; name "
-                "both with --source-robot CARD --source-task CARD (the defaults arm1 and "
-                f"euclid count as not given) or write them in with rc-offline annotate {root} "
-                "--robot CARD --task CARD")
+                "both with --source-robot CARD --source-task CARD or write them in with "
+                f"rc-offline annotate {root} --robot CARD --task CARD")
 
 
 def load_sources(config: TransferConfig, device: torch.device) -> SourceData:
