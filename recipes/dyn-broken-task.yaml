@@ -3,7 +3,7 @@
 id: dyn-broken-task
 title: "Dynamics gap (broken) and task gap: arm1/euclid -> arm1-broken/manhattan"
 description: >
-  Source arm1 on Task 1 (euclid); target arm1-broken on Task 2 (manhattan). The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive), chosen by measurement so that the zero-shot source policy loses clearly (issue 11). Both delta_r_dynamics and delta_r_task are active.
+  Source arm1 on Task 1 (euclid); target arm1-broken on Task 2 (manhattan). The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive); its zero-shot source policy still scores about 81, so the gap is mild in score terms (issue 11). The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3), which lift dyn-broken from 84.6 to 91.7 (docs/RESULTS.md). Both delta_r_dynamics and delta_r_task are active.
 algorithm: single
 sources:
   - {robot: arm1, task: euclid, policy: mixed, episodes: 1000, seed: 0}
@@ -14,9 +14,12 @@ budgets:
   high_r: 10000   # "one-to-one": as many target steps as learner updates
 config:
   updates: 10000
+  bc_feasibility: true   # as recipes/dyn-stop.yaml
+  classifier_noise: 0.3
 seeds: 5
 variants:
   dyn_broken_task_low_r_algo: {budget: low_r}
+  dyn_broken_task_low_r_plain: {budget: low_r, bc_feasibility: false, classifier_noise: 1.0}  # ablation: DARC's noise, unweighted BC
   dyn_broken_task_low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no delta_r_dynamics
   dyn_broken_task_low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
   dyn_broken_task_low_r_online_no_dyn: {budget: low_r, source_online: true, dynamics_compensation: false}

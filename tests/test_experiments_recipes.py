@@ -73,8 +73,8 @@ def test_dynamics_gap_recipes_follow_the_convention(name):
     vid = name.replace("-", "_")
     convention = {f"{vid}_low_r_algo", f"{vid}_low_r_no_dyn", f"{vid}_low_r_online",
                   f"{vid}_low_r_online_no_dyn", "target", "target_high_r", "source"}
-    # the stop recipes ship learner changes, so they also carry DARC's plain setting
-    plain = {f"{vid}_low_r_plain"} if name.startswith("dyn-stop") else set()
+    # the stop and broken recipes ship learner changes, so they also carry DARC's setting
+    plain = {f"{vid}_low_r_plain"} if name.startswith(("dyn-stop", "dyn-broken")) else set()
     assert convention | plain == set(loaded.configs)
     algo = loaded.configs[f"{vid}_low_r_algo"]
     gap = name.split("-")[1]
