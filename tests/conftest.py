@@ -4,9 +4,16 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import tempfile
 from pathlib import Path
+
+# A suite started in the background by a non-interactive shell (`CI=true bash .ci/run &`)
+# inherits SIGINT ignored, and so would every child; the interruption tests send Ctrl-C as a
+# user would, so give this process (and children importing conftest) Python's own handler.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Before anything imports huggingface_hub/datasets/lerobot: offline, quiet, isolated caches.
 _HF_TMP = Path(tempfile.mkdtemp(prefix="rc-offline-tests-hf-"))
