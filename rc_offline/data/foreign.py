@@ -60,7 +60,7 @@ SOURCE_FEATURES = {
 ACTION_LIMIT = 1.0 + 1e-6  # Box(-1, 1) actions, float32-rounded
 
 
-def _fits(robot: RobotCard, task: TaskCard, key: str) -> str:
+def fits(robot: RobotCard, task: TaskCard, key: str) -> str:
     """What the cards expect of ``key``, for the one-line error."""
     if key in ("observation.state", "next.observation.state"):
         return (f"robot card {robot.name!r} with task card {task.name!r} observes {OBS_DIM} "
@@ -72,7 +72,7 @@ def _fits(robot: RobotCard, task: TaskCard, key: str) -> str:
     return "LeRobot stores one value per frame"
 
 
-def check_fits(info_path: Path, info: dict, robot: RobotCard, task: TaskCard) -> list[str]:
+def checkfits(info_path: Path, info: dict, robot: RobotCard, task: TaskCard) -> list[str]:
     """The features a source needs, checked against the cards; returns those present."""
     features = info["features"]
     present = []
@@ -91,7 +91,7 @@ def check_fits(info_path: Path, info: dict, robot: RobotCard, task: TaskCard) ->
                                  f"and a list shape, got {feature!r:.60}")
         if tuple(raw_shape) != shape:
             raise RcOfflineError(f"{info_path}: feature {key!r} has shape {list(raw_shape)}, "
-                                 f"but {_fits(robot, task, key)} (shape {list(shape)})")
+                                 f"but {fits(robot, task, key)} (shape {list(shape)})")
         if feature.get("dtype") not in dtypes:
             raise RcOfflineError(f"{info_path}: feature {key!r} is {feature.get('dtype')}, "
                                  f"expected {' or '.join(dtypes)}")
@@ -183,7 +183,7 @@ def load_foreign(root: Path, info: dict, meta: dict | None,
     from rc_offline.data.buffer import INFO_PATH, DatasetSource, check_frames, read_columns
 
     robot, task, given = _cards(root, meta, cards)
-    present = check_fits(root / INFO_PATH, info, robot, task)
+    present = checkfits(root / INFO_PATH, info, robot, task)
     raw = read_columns(root, info, present)
     frames = check_frames(root, info, raw)
     raw = {k: v.astype(np.float32) if v.dtype == np.float64 else v for k, v in raw.items()}

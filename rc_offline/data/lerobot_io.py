@@ -49,6 +49,7 @@ from rc_offline.cards import (
     task_from_dict,
 )
 from rc_offline.data.transitions import Transitions
+from rc_offline.data.video import VIDEO_CODEC
 from rc_offline.errors import AGAIN, RcOfflineError, fix_for, write_errno, writing
 from rc_offline.locks import lock_pid, pid_alive
 
@@ -65,7 +66,6 @@ IMAGE_PREFIX = "observation.images."
 # h264 (libx264, "ultrafast"): encodes 128x128 frames several times faster than LeRobot's
 # default libsvtav1 on these CPUs and plays in every browser; keyframes every 2 frames
 # (LeRobot's default GOP) keep random access cheap for training loaders.
-VIDEO_CODEC = "h264"
 VIDEO_PRESET = "ultrafast"
 
 

@@ -34,12 +34,12 @@ from pathlib import Path
 import numpy as np
 
 from rc_offline.cards import RobotCard, TaskCard, card_dict, load_robot, load_task
-from rc_offline.data.lerobot_io import ACTION_NAMES, OBSERVATION_NAMES, card_description
+from rc_offline.data.foreign import ACTION_DIM, OBS_DIM
+from rc_offline.data.lerobot_io import card_description
 from rc_offline.data.transitions import Transitions
 from rc_offline.errors import RcOfflineError, as_write_error, write_errno
 
 METADATA_KEY = "rc_offline"
-OBS_DIM, ACTION_DIM = len(OBSERVATION_NAMES), len(ACTION_NAMES)
 # Gymnasium ids whose worlds rc-offline has cards for: id -> (robot card, task card)
 KNOWN_ENVS = {"Reacher-v5": ("reacher-v5", "reacher-v5")}
 # minari's reminders to fill fields rc-offline has nothing for (no URL, no e-mail; no
@@ -276,14 +276,14 @@ def _env_id(metadata: dict) -> str | None:
 def _check_spaces(name: str, ds, robot: RobotCard, task: TaskCard) -> None:
     import gymnasium as gym
 
-    for what, space, dim, fits in (
-            ("observation", ds.observation_space, OBS_DIM,
-             f"robot card {robot.name!r} with task card {task.name!r} observes {OBS_DIM} "
-             f"numbers ({', '.join(OBSERVATION_NAMES)})"),
-            ("action", ds.action_space, ACTION_DIM,
-             f"robot card {robot.name!r} is a two-link arm driven by {ACTION_DIM} torques")):
+    from rc_offline.data.foreign import fits
+
+    for what, space, dim, key in (("observation", ds.observation_space, OBS_DIM,
+                                   "observation.state"),
+                                  ("action", ds.action_space, ACTION_DIM, "action")):
         if not isinstance(space, gym.spaces.Box) or space.shape != (dim,):
-            raise RcOfflineError(f"{name}: {what} space {space}, but {fits} (a Box of shape "
+            raise RcOfflineError(f"{name}: {what} space {space}, but "
+                                 f"{fits(robot, task, key)} (a Box of shape "
                                  f"({dim},))")
 
 

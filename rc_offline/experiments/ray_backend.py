@@ -39,6 +39,7 @@ from types import ModuleType
 from rc_offline.errors import RcOfflineError, os_error_line
 from rc_offline.experiments.recipes import DatasetSpec
 from rc_offline.experiments.runner import (
+    ONE_THREAD_ENV,
     POLL_S,
     Job,
     Log,
@@ -56,8 +57,6 @@ INSTALL_HINT = "pip install 'rc-offline[ray]'"
 MAX_RETRIES = 3  # worker deaths per run before it counts as failed
 HEARTBEAT_S = 60.0  # a status line at least this often while runs are going
 # what runner.child_env gives the local backend's processes
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "PYTHONUNBUFFERED": "1"}
 
 
 def require_ray() -> ModuleType:
@@ -87,7 +86,7 @@ def connected(ray: ModuleType, address: str | None, jobs: int | None) -> Iterato
     if ray.is_initialized():
         yield
         return
-    env = {**WORKER_ENV, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1")}
+    env = {**ONE_THREAD_ENV, "HF_HUB_OFFLINE": os.environ.get("HF_HUB_OFFLINE", "1")}
     # each run's output goes to its own log file, not to the driver's screen
     common = {"log_to_driver": False, "logging_level": logging.WARNING,
               "runtime_env": {"env_vars": env}}

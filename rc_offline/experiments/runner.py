@@ -254,10 +254,13 @@ def transfer_argv(config: TransferConfig, seed: int, out: Path) -> list[str]:
     return argv
 
 
+# one BLAS/OpenMP thread per run and unbuffered logs: a child process's or a Ray worker's
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                  "PYTHONUNBUFFERED": "1"}
+
+
 def child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               PYTHONUNBUFFERED="1")
+    env = {**os.environ, **ONE_THREAD_ENV}
     env.setdefault("HF_HUB_OFFLINE", "1")
     return env
 

@@ -144,12 +144,15 @@ class RunDirectory:
         with writing(self.metrics_path, RUN_AGAIN):
             _append_whole(self.metrics_path, text.getvalue().encode())
 
+    def _metric_rows(self) -> list[dict[str, str]]:
+        if not self.metrics_path.exists():
+            return []
+        with self.metrics_path.open() as fh:
+            return list(csv.DictReader(fh))
+
     def last_metrics(self) -> dict[str, float | None]:
         """The last metrics.csv row, numbers as floats ({} if none)."""
-        if not self.metrics_path.exists():
-            return {}
-        with self.metrics_path.open() as fh:
-            rows = list(csv.DictReader(fh))
+        rows = self._metric_rows()
         return {k: float(v) if v else None for k, v in rows[-1].items()} if rows else {}
 
     def truncate_metrics(self, updates: int) -> None:
@@ -157,9 +160,7 @@ class RunDirectory:
         replace: a full disk here must not lose the rows before the checkpoint)."""
         if not self.metrics_path.exists():
             return
-        with self.metrics_path.open() as fh:
-            rows = list(csv.DictReader(fh))
-        keep = [r for r in rows if int(r["updates"]) <= updates]
+        keep = [r for r in self._metric_rows() if int(r["updates"]) <= updates]
         if not keep:
             self.metrics_path.unlink()
             return
