@@ -37,16 +37,23 @@ class FusedAdam:
     def step(self, grads: Sequence[Tensor]) -> None:
         """One Adam step with ``grads`` (one per parameter, same order); updates in place."""
         torch._foreach_add_(self.step_count, 1)
-        torch._fused_adam_(self.params, list(grads), self.exp_avg, self.exp_avg_sq, [],
+        torch._fused_adam_(self.params, self._laid_out(grads), self.exp_avg, self.exp_avg_sq, [],
                            self.step_count, lr=self.lr, beta1=self.beta1, beta2=self.beta2,
                            weight_decay=self.weight_decay, eps=self.eps, amsgrad=False,
                            maximize=False)
 
-    def minimize(self, loss: Tensor, max_norm: float | None = None) -> None:
-        """One step down ``loss``'s gradient, clipped to total norm ``max_norm`` if given."""
-        grads = torch.autograd.grad(loss, self.params)
+    def _laid_out(self, grads: Sequence[Tensor]) -> list[Tensor]:
+        """The fused kernel walks gradient and parameter memory in the same order, so a
+        gradient with other strides (e.g. through a transposed weight) is made contiguous."""
+        return [g if g.stride() == p.stride() else g.contiguous()
+                for g, p in zip(grads, self.params, strict=True)]
+
+    def minimize(self, loss: Tensor, max_norm: float | None = None, groups: int = 1) -> None:
+        """One step down ``loss``'s gradient, clipped to total norm ``max_norm`` if given, for
+        each of ``groups`` independent learners stacked along the parameters' first axis."""
+        grads = self._laid_out(torch.autograd.grad(loss, self.params))
         if max_norm is not None:
-            clip_grad_norm_(grads, max_norm)
+            clip_grad_norm_(grads, max_norm, groups)
         self.step(grads)
 
     def state_dict(self) -> dict[int, dict[str, Tensor]]:
@@ -76,8 +83,18 @@ class FusedAdam:
         self.load_state_dict(restored)
 
 
-def clip_grad_norm_(grads: Sequence[Tensor], max_norm: float) -> None:
+def clip_grad_norm_(grads: Sequence[Tensor], max_norm: float, groups: int = 1) -> None:
     """Scale ``grads`` in place to a total L2 norm of at most ``max_norm`` — the rule of
-    ``torch.nn.utils.clip_grad_norm_``, applied to explicit gradients."""
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(list(grads))))
-    torch._foreach_mul_(list(grads), (max_norm / (total + 1e-6)).clamp_max(1.0))
+    ``torch.nn.utils.clip_grad_norm_``, applied to explicit gradients. With ``groups`` > 1
+    the first axis of every gradient holds that many stacked learners (seeds), each clipped
+    by its own norm."""
+    grads = list(grads)
+    if groups == 1:
+        total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+        torch._foreach_mul_(grads, (max_norm / (total + 1e-6)).clamp_max(1.0))
+        return
+    per_group = [torch.linalg.vector_norm(g.reshape(groups, -1), dim=1) for g in grads]
+    total = torch.linalg.vector_norm(torch.stack(per_group), dim=0)  # (groups,)
+    scale = (max_norm / (total + 1e-6)).clamp_max(1.0)
+    for g in grads:
+        g.view(groups, -1).mul_(scale[:, None])

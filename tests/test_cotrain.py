@@ -137,19 +137,20 @@ def interrupted_then_resumed(cfg, tmp_path, stop_at: int):
     from rc_offline.transfer.single import resume_transfer, run_class
 
     _, straight = run_transfer(cfg, 0, tmp_path / "straight", progress=False)
-    cls, step = run_class(cfg.algorithm), run_class(cfg.algorithm).step
+    cls = run_class(cfg.algorithm)
+    step = cls.step_requests
 
     def crash(self):
         if self.updates == stop_at:
             raise KeyboardInterrupt
-        return step(self)
+        return (yield from step(self))
 
-    cls.step = crash
+    cls.step_requests = crash
     try:
         with pytest.raises(KeyboardInterrupt):
             run_transfer(cfg, 0, tmp_path / "resumed", progress=False)
     finally:
-        cls.step = step
+        cls.step_requests = step
     _, resumed = resume_transfer(tmp_path / "resumed.partial", progress=False)
     drop = ["updates_per_s", "wall_s"]
     a = pd.read_csv(tmp_path / "straight" / "metrics.csv").drop(columns=drop)

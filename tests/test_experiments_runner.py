@@ -46,8 +46,8 @@ def test_run_skips_finished_and_runs_the_rest(tmp_path, monkeypatch):
     fake_finished(specs["done"])
     launched = []
     real_launch = runner._launch
-    monkeypatch.setattr(runner, "_launch", lambda job: (launched.append(job.spec.variant),
-                                                         real_launch(job)))
+    monkeypatch.setattr(runner, "_launch", lambda group: (
+        launched.extend(j.spec.variant for j in group.jobs), real_launch(group)))
     lines: list[str] = []
     result = runner.run_recipe(loaded, runs, jobs=2, log=lines.append)
     assert launched == ["target"]  # no process for the finished run
@@ -123,7 +123,7 @@ def test_missing_algorithm_module_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(single.ALGORITHMS, "cotrain", "rc_offline.transfer.not_here:Run")
     loaded = tiny(tmp_path, variants={"tiny_low_r_algo": {"algorithm": "cotrain",
                                                            "baseline": "target"}})
-    monkeypatch.setattr(runner, "_launch", lambda job: pytest.fail("must not start"))
+    monkeypatch.setattr(runner, "_launch", lambda group: pytest.fail("must not start"))
     with pytest.raises(RcOfflineError, match=r"^algorithm 'cotrain' \(variants tiny_low_r_algo\) "
                        r"needs rc_offline.transfer.not_here, which is not in this checkout"):
         runner.run_recipe(loaded, tmp_path / "runs", log=lambda s: None)

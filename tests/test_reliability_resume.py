@@ -44,13 +44,13 @@ _CHILD = textwrap.dedent("""
     from rc_offline.cli import main
 
     mode = {mode!r}
-    real_step, real_save, real_log = (single.TransferRun.step, single.TransferRun.save_checkpoint,
-                                      single.TransferRun._log)
+    real_step, real_save, real_log = (single.TransferRun.step_requests,
+                                      single.TransferRun.save_checkpoint, single.TransferRun._log)
 
     def step(self):
         if self.updates >= 40:
             time.sleep(0.01)
-        return real_step(self)
+        return (yield from real_step(self))
 
     def save(self):
         real_save(self)
@@ -65,7 +65,7 @@ _CHILD = textwrap.dedent("""
             time.sleep(30)
         return out
 
-    single.TransferRun.step, single.TransferRun.save_checkpoint = step, save
+    single.TransferRun.step_requests, single.TransferRun.save_checkpoint = step, save
     single.TransferRun._log = log
     sys.exit(main(["transfer", "--source", {source!r}, "--seed", "0", "--out", {out!r},
                    *{flags!r}]))

@@ -140,7 +140,7 @@ def test_tanh_gaussian_log_prob_matches_torch_distributions():
     obs = torch.randn(64, 6)
     torch.manual_seed(1)
     action, log_prob, _ = actor(obs)
-    mu, log_std = actor.head(actor.trunk(obs)).chunk(2, -1)
+    mu, log_std = actor.net(obs)[0].chunk(2, -1)  # the only seed's raw heads
     dist = torch.distributions.TransformedDistribution(
         torch.distributions.Normal(mu, log_std.clamp(-5, 2).exp()),
         [torch.distributions.TanhTransform(cache_size=1)])

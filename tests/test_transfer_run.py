@@ -134,8 +134,8 @@ def test_observation_scaling_uses_source_statistics_with_relabelled_goals(tmp_pa
     config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan", **TINY)
     run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
     mean, std = run.observation_stats
-    assert torch.equal(run.agent.actor.scaler.mean, mean)
-    assert torch.allclose(run.agent.critic.scaler.inv_std, 1.0 / std.clamp_min(1e-2))
+    assert torch.equal(run.agent.actor.scaler.mean[0, 0], mean)  # seed 0 of the stack
+    assert torch.allclose(run.agent.critic.scaler.inv_std[0, 0], 1.0 / std.clamp_min(1e-2))
     # joint velocities (cols 6, 7) spread far wider than the fingertip-goal offset (8, 9)
     assert std[6:8].min() > 10 * std[8:].max()
     # half the goals are relabelled into manhattan's region (x < 0), half stay euclid's (x > 0)
@@ -147,7 +147,7 @@ def test_observation_scaling_uses_source_statistics_with_relabelled_goals(tmp_pa
                                        obs_normalization=False, **TINY), 0,
                         RunDirectory.create(tmp_path / "p"), progress=False)
     assert plain.observation_stats is None
-    assert torch.equal(plain.agent.actor.scaler.inv_std, torch.ones(10))
+    assert torch.equal(plain.agent.actor.scaler.inv_std[0, 0], torch.ones(10))
 
 
 def test_behaviour_terms_apply_to_the_fixed_dataset_only(tmp_path, make_dataset):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -83,7 +84,8 @@ class SACConfig:
 
 
 class Batch(NamedTuple):
-    """B transitions as tensors on the learner's device (float32)."""
+    """B transitions as tensors on the learner's device (float32), for one seed (B, ...) or
+    for K stacked seeds (K, B, ...): see :meth:`SAC.update`."""
 
     obs: Tensor  # (B, obs_dim)
     action: Tensor  # (B, act_dim), in [-1, 1]
@@ -95,84 +97,169 @@ class Batch(NamedTuple):
     awbc_mask: Tensor | None = None  # (B,) 1.0 where advantage-weighted BC applies
 
 
-class EnsembleMLP(nn.Module):
-    """``members`` independent MLPs with stacked weights: x (B, in) -> (members, B, out).
+def stack_batches(batches: Sequence[Batch]) -> Batch:
+    """K single-seed batches -> one (K, B, ...) batch (optional fields all set or all None)."""
+    fields = {}
+    for name in Batch._fields:
+        values = [getattr(b, name) for b in batches]
+        if any(v is None for v in values):
+            if not all(v is None for v in values):
+                raise ValueError(f"Batch.{name} is set for some seeds and not for others")
+            fields[name] = None
+        else:
+            fields[name] = values[0].unsqueeze(0) if len(values) == 1 else torch.stack(values)
+    return Batch(**fields)
 
-    Each layer is one ``baddbmm`` for all members; initialisation matches ``nn.Linear``.
+
+class EnsembleMLP(nn.Module):
+    """``members`` independent MLPs with stacked weights: x -> (members, B, out).
+
+    Each layer is one ``baddbmm`` for all members. x is (B, in) (every member sees it) or
+    (members, B, in). Weights are stored (members, in, out), so their gradients come out of
+    ``baddbmm``'s backward contiguous (no copy before the fused optimiser step).
     """
 
     def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, members: int):
         super().__init__()
         self.members = members
-        sizes = [in_dim, *hidden, out_dim]
+        self.sizes = [in_dim, *hidden, out_dim]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
-            bound = 1.0 / math.sqrt(fan_in)  # nn.Linear's default init
-            self.weights.append(nn.Parameter(torch.empty(members, fan_in, fan_out)
-                                             .uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(torch.empty(members, 1, fan_out)
-                                            .uniform_(-bound, bound)))
+        for fan_in, fan_out in self.layer_shapes():
+            self.weights.append(nn.Parameter(torch.zeros(members, fan_in, fan_out)))
+            self.biases.append(nn.Parameter(torch.zeros(members, 1, fan_out)))
+
+    def layer_shapes(self) -> list[tuple[int, int]]:
+        return list(zip(self.sizes[:-1], self.sizes[1:], strict=True))
 
     def forward(self, x: Tensor, params: list[Tensor] | None = None) -> Tensor:
-        """``params`` (weights then biases) overrides the module's own, e.g. detached copies."""
+        """``params`` (weights then biases) overrides the module's own, e.g. detached copies
+        or one member's slices."""
         n = len(self.weights)
         ws, bs = (params[:n], params[n:]) if params is not None else (self.weights, self.biases)
-        h = x.expand(self.members, *x.shape)
+        h = x.expand(ws[0].shape[0], *x.shape) if x.dim() == 2 else x
         for i, (w, b) in enumerate(zip(ws, bs, strict=True)):
             h = torch.baddbmm(b, h, w)
             if i < n - 1:
                 h = h.relu_()  # in place: one activation buffer less
         return h
 
+    def member_params(self, k: int) -> list[Tensor]:
+        """Member ``k``'s weights then biases as (1, ...) slices (views)."""
+        return [p[k:k + 1] for p in (*self.weights, *self.biases)]
+
 
 class ObservationScaler(nn.Module):
-    """(obs - mean) / std with fixed buffers (saved in checkpoints, never trained)."""
+    """(obs - mean) / std with fixed per-member buffers (saved in checkpoints, never trained)."""
 
-    def __init__(self, obs_dim: int):
+    def __init__(self, obs_dim: int, members: int = 1):
         super().__init__()
-        self.register_buffer("mean", torch.zeros(obs_dim))
-        self.register_buffer("inv_std", torch.ones(obs_dim))
+        self.register_buffer("mean", torch.zeros(members, 1, obs_dim))
+        self.register_buffer("inv_std", torch.ones(members, 1, obs_dim))
 
-    def set(self, mean: Tensor, std: Tensor) -> None:
+    def set(self, mean: Tensor, std: Tensor, members: slice = slice(None)) -> None:
         with torch.no_grad():
-            self.mean.copy_(mean)
-            self.inv_std.copy_(1.0 / std)
+            self.mean[members] = mean
+            self.inv_std[members] = 1.0 / std
 
-    def forward(self, obs: Tensor) -> Tensor:
-        return (obs - self.mean) * self.inv_std
+    def forward(self, obs: Tensor, members: slice = slice(None)) -> Tensor:
+        """obs (K, B, obs_dim) against the members' statistics."""
+        return (obs - self.mean[members]) * self.inv_std[members]
 
 
 class TwinCritic(nn.Module):
-    """Q1 and Q2 in one stacked network: (obs, action) -> (2, B)."""
+    """Q1 and Q2 of each of K seeds in one stacked network: (obs, action) (K, B, .) ->
+    (K, 2, B). Member 2k + j is head j of seed k, so a seed's two heads are contiguous."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], seeds: int = 1):
         super().__init__()
-        self.scaler = ObservationScaler(obs_dim)
-        self.net = EnsembleMLP(obs_dim + act_dim, hidden, 1, members=2)
+        self.seeds = seeds
+        self.scaler = ObservationScaler(obs_dim, seeds)
+        self.net = EnsembleMLP(obs_dim + act_dim, hidden, 1, members=2 * seeds)
 
     def forward(self, obs: Tensor, action: Tensor, params: list[Tensor] | None = None) -> Tensor:
-        return self.net(torch.cat([self.scaler(obs), action], -1), params).squeeze(-1).float()
+        """(K, B, .) inputs -> (K, 2, B); a single seed's (B, .) inputs -> (2, B)."""
+        if obs.dim() == 2:
+            return self(obs.unsqueeze(0), action.unsqueeze(0), params)[0]
+        x = torch.cat([self.scaler(obs), action], -1)  # (K, B, in)
+        k, b, d = x.shape
+        x = x[:, None].expand(k, 2, b, d).reshape(2 * k, b, d)  # a view when K = 1
+        return self.net(x, params).view(k, 2, b).float()
+
+    def init_seed(self, k: int) -> None:
+        """Draw seed ``k``'s two heads from the global RNG, as ``nn.Linear`` would."""
+        with torch.no_grad():
+            for w, b, (fan_in, fan_out) in zip(self.net.weights, self.net.biases,
+                                               self.net.layer_shapes(), strict=True):
+                bound = 1.0 / math.sqrt(fan_in)  # nn.Linear's default init
+                w[2 * k:2 * k + 2] = torch.empty(2, fan_in, fan_out).uniform_(-bound, bound)
+                b[2 * k:2 * k + 2] = torch.empty(2, 1, fan_out).uniform_(-bound, bound)
 
 
 class TanhGaussianActor(nn.Module):
-    """pi(a|s) = tanh(N(mu(s), sigma(s))), log sigma clamped to [LOG_STD_MIN, LOG_STD_MAX]."""
+    """pi(a|s) = tanh(N(mu(s), sigma(s))) of each of K seeds, log sigma clamped to
+    [LOG_STD_MIN, LOG_STD_MAX]; the last layer gives mean and log std in one matmul."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], seeds: int = 1):
         super().__init__()
-        self.scaler = ObservationScaler(obs_dim)
-        layers, width = [], obs_dim
-        for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU(inplace=True)]
-            width = h
-        self.trunk = nn.Sequential(*layers)
-        self.head = nn.Linear(width, 2 * act_dim)  # mean and log std in one matmul
+        self.seeds = seeds
+        self.scaler = ObservationScaler(obs_dim, seeds)
+        self.net = EnsembleMLP(obs_dim, hidden, 2 * act_dim, members=seeds)
+        self._linear_cache: dict[int, list[tuple[Tensor, Tensor]]] = {}
 
-    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Reparameterised sample: (action, log pi(action|obs), deterministic action)."""
-        mu, log_std = self.head(self.trunk(self.scaler(obs))).float().chunk(2, -1)
+    def init_seed(self, k: int) -> None:
+        """Draw seed ``k``'s layers from the global RNG in ``nn.Linear``'s order and law."""
+        with torch.no_grad():
+            for w, b, (fan_in, fan_out) in zip(self.net.weights, self.net.biases,
+                                               self.net.layer_shapes(), strict=True):
+                linear_weight = torch.empty(fan_out, fan_in)  # nn.Linear's (out, in)
+                nn.init.kaiming_uniform_(linear_weight, a=math.sqrt(5))
+                w[k] = linear_weight.T
+                bound = 1.0 / math.sqrt(fan_in)
+                b[k].uniform_(-bound, bound)
+
+    def _heads(self, obs: Tensor, member: int | None) -> tuple[Tensor, Tensor]:
+        """Mean and log std of every seed for obs (K, B, obs_dim), or of seed ``member``
+        (or the only one) for obs (B, obs_dim)."""
+        if member is None and obs.dim() == 2:
+            member = 0 if self.seeds == 1 else None
+        if member is None:  # every seed, obs (K, B, obs_dim)
+            out = self.net(self.scaler(obs))
+        else:  # one seed, obs (B, obs_dim): acting
+            h = self.scaler(obs.unsqueeze(0), slice(member, member + 1))[0]
+            layers = self._linear_layers(member)
+            for i, (w, b) in enumerate(layers):
+                h = F.linear(h, w, b)
+                if i < len(layers) - 1:
+                    h = h.relu_()
+            out = h
+        mu, log_std = out.float().chunk(2, -1)
+        return mu, log_std
+
+    def _linear_layers(self, member: int) -> list[tuple[Tensor, Tensor]]:
+        """Seed ``member``'s layers as ``nn.Linear`` holds them ((out, in) contiguous), so
+        acting runs ``F.linear``'s kernels, bit for bit those of the single-seed actor
+        (a batch-1 ``baddbmm`` rounds a single observation's action differently). Cached
+        until :meth:`weights_changed`: an evaluation acts thousands of times between
+        updates (the fused optimiser's in-place steps do not bump version counters)."""
+        if member not in self._linear_cache:
+            with torch.no_grad():
+                self._linear_cache[member] = [
+                    (w[member].T.contiguous(), b[member, 0].clone())
+                    for w, b in zip(self.net.weights, self.net.biases, strict=True)]
+        return self._linear_cache[member]
+
+    def weights_changed(self) -> None:
+        """Forget the acting copies of the weights (after a step, a load, an init)."""
+        self._linear_cache.clear()
+
+    def forward(self, obs: Tensor, noise: Tensor | None = None,
+                member: int | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """Reparameterised sample: (action, log pi(action|obs), deterministic action).
+        ``noise`` is the standard normal draw (drawn from the global RNG when None)."""
+        mu, log_std = self._heads(obs, member)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-        eps = torch.randn_like(mu)
+        eps = torch.randn_like(mu) if noise is None else noise
         u = mu + log_std.exp() * eps
         # log N(u; mu, sigma) with (u - mu) / sigma = eps, then the tanh change of variables:
         # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), stable for large |u|
@@ -180,17 +267,16 @@ class TanhGaussianActor(nn.Module):
                     - 2.0 * (_LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
         return torch.tanh(u), log_prob, torch.tanh(mu)
 
-    def mean_action(self, obs: Tensor) -> Tensor:
-        mu, _ = self.head(self.trunk(self.scaler(obs))).float().chunk(2, -1)
-        return torch.tanh(mu)
+    def mean_action(self, obs: Tensor, member: int | None = None) -> Tensor:
+        return torch.tanh(self._heads(obs, member)[0])
 
 
 def advantage_weighted(error: Tensor, logits: Tensor, mask: Tensor) -> Tensor:
-    """sum_i w_i e_i / sum_i w_i over masked samples, w = exp(logits) (AWR/AWAC-style): the
-    dataset actions that beat the policy's own are the ones cloned."""
+    """sum_i w_i e_i / sum_i w_i over masked samples of each seed (last axis), w = exp(logits)
+    (AWR/AWAC-style): the dataset actions that beat the policy's own are the ones cloned."""
     logits = logits.masked_fill(mask <= 0, float("-inf"))
-    weights = torch.softmax(logits, 0).nan_to_num(0.0)  # no masked sample: all-NaN -> 0
-    return (weights * error).sum()
+    weights = torch.softmax(logits, -1).nan_to_num(0.0)  # no masked sample: all-NaN -> 0
+    return (weights * error).sum(-1)
 
 
 def metrics_to_floats(metrics: dict[str, Tensor]) -> dict[str, float]:
@@ -201,31 +287,64 @@ def metrics_to_floats(metrics: dict[str, Tensor]) -> dict[str, float]:
     return dict(zip(metrics, values, strict=True))
 
 
+def _masked_mean(values: Tensor, mask: Tensor | None) -> Tensor:
+    """Per-seed mean over the batch axis, of the masked samples when ``mask`` is given."""
+    if mask is None:
+        return values.mean(-1)
+    return (values * mask).sum(-1) / mask.sum(-1).clamp_min(1.0)
+
+
 class SAC:
-    """Twin-critic SAC with a learned temperature; actions live in [-1, 1]^act_dim."""
+    """Twin-critic SAC with a learned temperature for K independent seeds at once; actions
+    live in [-1, 1]^act_dim.
+
+    Every network holds K copies as stacked parameters and every loss is a sum of K per-seed
+    losses, so seed k's gradients are exactly its own. ``generators`` (one per seed) give
+    the policy noise of :meth:`update`; None draws from the global RNG (K = 1). K = 1 is
+    this same code, bit-identical to the single-seed learner before the seed axis.
+    """
 
     def __init__(self, obs_dim: int, act_dim: int, config: SACConfig | None = None,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", seeds: int = 1,
+                 generators: Sequence[torch.Generator] | None = None, init: bool = True):
         self.config = cfg = config or SACConfig()
-        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.obs_dim, self.act_dim, self.seeds = obs_dim, act_dim, seeds
+        if generators is not None and len(generators) != seeds:
+            raise ValueError(f"SAC: {len(generators)} generators for {seeds} seeds")
+        self.generators = list(generators) if generators is not None else None
         self.device = torch.device(device)
         hidden = tuple(cfg.hidden_sizes)
-        self.actor = TanhGaussianActor(obs_dim, act_dim, hidden).to(self.device)
-        self.critic = TwinCritic(obs_dim, act_dim, hidden).to(self.device)
-        self.critic_target = TwinCritic(obs_dim, act_dim, hidden).to(self.device)
-        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, seeds).to(self.device)
+        self.critic = TwinCritic(obs_dim, act_dim, hidden, seeds).to(self.device)
+        self.critic_target = TwinCritic(obs_dim, act_dim, hidden, seeds).to(self.device)
         self.critic_target.requires_grad_(False)
-        self.log_alpha = torch.tensor(math.log(cfg.init_alpha), device=self.device,
-                                      requires_grad=cfg.learn_alpha)
+        self.log_alpha = torch.full((seeds,), math.log(cfg.init_alpha), device=self.device,
+                                    requires_grad=cfg.learn_alpha)
         self.target_entropy = cfg.resolved_target_entropy(act_dim)
         self.num_updates = 0
         # weights then biases: the order EnsembleMLP.forward(params=...) expects
         self._critic_params = [*self.critic.net.weights, *self.critic.net.biases]
         self._target_params = [*self.critic_target.net.weights, *self.critic_target.net.biases]
-        self._actor_params = list(self.actor.parameters())
+        # layer by layer, weight then bias: nn.Linear's parameter order (checkpoint indices)
+        self._actor_params = [p for pair in zip(self.actor.net.weights, self.actor.net.biases,
+                                                strict=True) for p in pair]
         self.actor_optim = FusedAdam(self._actor_params, cfg.actor_lr)
         self.critic_optim = FusedAdam(self._critic_params, cfg.critic_lr)
         self.alpha_optim = FusedAdam([self.log_alpha], cfg.alpha_lr)
+        if init:
+            for k in range(seeds):
+                self.init_seed(k)
+
+    def init_seed(self, k: int) -> None:
+        """Draw seed ``k``'s networks from the global RNG, in the single-seed learner's order
+        (actor, critics, then the target critics' own draw, which a copy replaces)."""
+        self.actor.init_seed(k)
+        self.actor.weights_changed()
+        self.critic.init_seed(k)
+        self.critic_target.init_seed(k)
+        with torch.no_grad():
+            for target, online in zip(self._target_params, self._critic_params, strict=True):
+                target[2 * k:2 * k + 2] = online[2 * k:2 * k + 2]
 
     # ------------------------------------------------------------------ learning
     def _autocast(self):
@@ -233,93 +352,119 @@ class SAC:
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
-    def set_observation_stats(self, mean: Tensor, std: Tensor, min_std: float = 1e-2) -> None:
-        """Standardise observations seen by actor and critics; std is floored at ``min_std``
-        (1 cm or 0.01 rad) so a feature constant in the data cannot blow up elsewhere."""
+    def set_observation_stats(self, mean: Tensor, std: Tensor, min_std: float = 1e-2,
+                              seed: int | None = None) -> None:
+        """Standardise observations seen by actor and critics (of seed ``seed``, default
+        all); std is floored at ``min_std`` (1 cm or 0.01 rad) so a feature constant in the
+        data cannot blow up elsewhere."""
         mean = torch.as_tensor(mean, dtype=torch.float32, device=self.device)
         std = torch.as_tensor(std, dtype=torch.float32, device=self.device).clamp_min(min_std)
+        members = slice(None) if seed is None else slice(seed, seed + 1)
         for module in (self.actor, self.critic, self.critic_target):
-            module.scaler.set(mean, std)
+            module.scaler.set(mean, std, members)
 
     @property
     def alpha(self) -> Tensor:
-        return self.log_alpha.detach().exp()
+        """The temperature: 0-dim for one seed, (K,) for K."""
+        alpha = self.log_alpha.detach().exp()
+        return alpha[0] if self.seeds == 1 else alpha
+
+    def _noise(self, batch_size: int) -> Tensor | None:
+        """(K, B, act_dim) standard normal draws, seed k's from its own generator."""
+        if self.generators is None:
+            return None
+        shape = (batch_size, self.act_dim)
+        draws = [torch.randn(shape, generator=g, device=self.device) for g in self.generators]
+        return draws[0].unsqueeze(0) if len(draws) == 1 else torch.stack(draws)
 
     def update(self, batch: Batch) -> dict[str, Tensor]:
-        """One gradient step on critics, actor and temperature; returns 0-dim detached tensors.
+        """One gradient step on critics, actor and temperature of every seed.
 
-        Keys: critic_loss, actor_loss, alpha, alpha_loss, q_mean, entropy, bc_loss.
+        ``batch`` is (K, B, ...) for K seeds; a (B, ...) batch is one seed's (K must be 1).
+        Returns detached tensors, (K,) per key, or 0-dim for a (B, ...) batch. Keys:
+        critic_loss, actor_loss, alpha, alpha_loss, q_mean, entropy, bc_loss.
         """
+        if batch.obs.dim() == 2:
+            if self.seeds != 1:
+                raise ValueError(f"SAC.update: a single-seed batch for {self.seeds} seeds")
+            return {k: v[0] for k, v in self._update(stack_batches([batch])).items()}
+        return self._update(batch)
+
+    def _update(self, batch: Batch) -> dict[str, Tensor]:
         cfg = self.config
         obs, action, reward, next_obs, done = (batch.obs, batch.action, batch.reward,
                                                batch.next_obs, batch.done)
-        alpha = self.alpha  # value at the start of the step, used by every loss below
+        size = obs.shape[1]
+        alpha = self.log_alpha.detach().exp()[:, None]  # (K, 1), used by every loss below
         # per-sample temperature (compensation-driven exploration); None keeps scalar alpha
         alpha_s = alpha if batch.alpha_scale is None else alpha * batch.alpha_scale
 
         # --- critics: soft Bellman target from the target critics
         with torch.no_grad(), self._autocast():
-            next_action, next_log_prob, _ = self.actor(next_obs)
-            next_q = self.critic_target(next_obs, next_action).min(0).values
+            next_action, next_log_prob, _ = self.actor(next_obs, self._noise(size))
+            next_q = self.critic_target(next_obs, next_action).min(1).values
             # done is termination only: time-limit truncations still bootstrap
             target_q = reward + cfg.gamma * (1.0 - done) * (next_q - alpha_s * next_log_prob)
         with self._autocast():
-            q = self.critic(obs, action)  # (2, B)
-        critic_loss = (q - target_q).square().mean(1).sum()
-        self.critic_optim.minimize(critic_loss, cfg.grad_clip_norm)
+            q = self.critic(obs, action)  # (K, 2, B)
+        critic_loss = (q - target_q[:, None]).square().mean(-1).sum(-1)  # (K,)
+        self.critic_optim.minimize(critic_loss.sum(), cfg.grad_clip_norm, self.seeds)
 
         # --- actor: maximise min Q - alpha log pi through detached critic weights, so only
         # the action path is differentiated (no critic weight gradients are computed)
         with self._autocast():
-            new_action, log_prob, mean_action = self.actor(obs)
+            new_action, log_prob, mean_action = self.actor(obs, self._noise(size))
             q_pi = self.critic(obs, new_action, [p.detach() for p in self._critic_params])
-        q_pi = q_pi.min(0).values
+        q_pi = q_pi.min(1).values  # (K, B)
         bc_err = (mean_action - action).square().sum(-1)
-        if batch.bc_mask is None:
-            bc_loss = bc_err.mean()
-        else:
-            bc_loss = (bc_err * batch.bc_mask).sum() / batch.bc_mask.sum().clamp_min(1.0)
+        bc_loss = _masked_mean(bc_err, batch.bc_mask)
         if cfg.bc_weight > 0.0:
             # TD3+BC: Q is scaled to O(1) so bc_weight means the same whatever the reward scale
-            q_scale = q_pi.abs().mean().detach().clamp_min(1e-6)
+            q_scale = q_pi.abs().mean(-1, keepdim=True).detach().clamp_min(1e-6)
             q_term = q_pi / q_scale
-            actor_loss = (alpha_s * log_prob - q_term).mean() + cfg.bc_weight * bc_loss
+            actor_loss = (alpha_s * log_prob - q_term).mean(-1) + cfg.bc_weight * bc_loss
             if cfg.awbc_beta > 0.0 and batch.awbc_mask is not None:
-                advantage = (q.detach().min(0).values - q_pi.detach()) / q_scale
+                advantage = (q.detach().min(1).values - q_pi.detach()) / q_scale
                 actor_loss = actor_loss + cfg.bc_weight * advantage_weighted(
                     bc_err, advantage / cfg.awbc_beta, batch.awbc_mask)
         else:
-            actor_loss = (alpha_s * log_prob - q_pi).mean()
-        self.actor_optim.minimize(actor_loss, cfg.grad_clip_norm)
+            actor_loss = (alpha_s * log_prob - q_pi).mean(-1)
+        self.actor_optim.minimize(actor_loss.sum(), cfg.grad_clip_norm, self.seeds)
+        self.actor.weights_changed()
 
         # --- temperature: drive the policy entropy towards target_entropy
         log_prob = log_prob.detach()
-        alpha_loss = -(self.log_alpha * (log_prob + self.target_entropy)).mean()
+        alpha_loss = -(self.log_alpha[:, None] * (log_prob + self.target_entropy)).mean(-1)
         if cfg.learn_alpha:
-            self.alpha_optim.minimize(alpha_loss)
+            self.alpha_optim.minimize(alpha_loss.sum())
 
         # --- target critics: Polyak averaging (stacked weights: a handful of tensors)
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
         self.num_updates += 1
         return {"critic_loss": critic_loss.detach(), "actor_loss": actor_loss.detach(),
-                "alpha": alpha, "alpha_loss": alpha_loss.detach(), "q_mean": q.detach().mean(),
-                "entropy": -log_prob.mean(), "bc_loss": bc_loss.detach()}
+                "alpha": alpha[:, 0], "alpha_loss": alpha_loss.detach(),
+                "q_mean": q.detach().mean((1, 2)), "entropy": -log_prob.mean(-1),
+                "bc_loss": bc_loss.detach()}
 
     # ------------------------------------------------------------------ acting
     @torch.inference_mode()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Actions for a batch of observations (or one observation), as float32 numpy."""
+    def act(self, obs: np.ndarray, deterministic: bool = False, seed: int = 0) -> np.ndarray:
+        """Seed ``seed``'s actions for a batch of observations (or one), as float32 numpy;
+        a stochastic action's noise comes from the global RNG."""
         x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
         single = x.ndim == 1
         x = x.unsqueeze(0) if single else x
-        a = self.actor.mean_action(x) if deterministic else self.actor(x)[0]
+        if deterministic:
+            a = self.actor.mean_action(x, member=seed)
+        else:
+            a = self.actor(x, member=seed)[0]
         a = a.cpu().numpy()
         return a[0] if single else a
 
     # ------------------------------------------------------------------ checkpoints
     def hparams(self) -> dict:
-        """JSON-able description needed to rebuild this learner before ``load_state_dict``."""
+        """JSON-able description needed to rebuild one seed's learner (``load_state_dict``)."""
         return {"obs_dim": self.obs_dim, "act_dim": self.act_dim,
                 "config": to_mapping(self.config), "num_updates": self.num_updates}
 
@@ -329,33 +474,70 @@ class SAC:
         config = from_mapping(SACConfig, hparams["config"], "<checkpoint hparams>")
         return cls(hparams["obs_dim"], hparams["act_dim"], config, device=device)
 
-    def state_dict(self) -> dict[str, Tensor]:
-        """Flat name -> tensor map (networks, temperature, optimiser moments) for safetensors."""
-        out: dict[str, Tensor] = {}
+    def _seed_slices(self, seed: int) -> dict[str, tuple[Tensor, slice]]:
+        """Checkpoint name -> (stacked tensor, seed's index) in the single-seed layout that
+        checkpoints have always had (``nn.Linear`` names for the actor)."""
+        one, two = seed, slice(2 * seed, 2 * seed + 2)
+        out: dict[str, tuple[Tensor, int | slice]] = {}
+        hidden = len(self.actor.net.weights) - 1
+        for i, (w, b) in enumerate(zip(self.actor.net.weights, self.actor.net.biases,
+                                       strict=True)):
+            name = f"actor.trunk.{2 * i}" if i < hidden else "actor.head"
+            # checkpoints keep nn.Linear's (out, in) weights and (out,) biases
+            out[f"{name}.weight"] = (w.transpose(1, 2), one)
+            out[f"{name}.bias"] = (b[:, 0], one)
+        for prefix, module in (("critic", self.critic), ("critic_target", self.critic_target)):
+            for i, w in enumerate(module.net.weights):
+                out[f"{prefix}.net.weights.{i}"] = (w, two)
+            for i, b in enumerate(module.net.biases):
+                out[f"{prefix}.net.biases.{i}"] = (b, two)
         for prefix, module in (("actor", self.actor), ("critic", self.critic),
                                ("critic_target", self.critic_target)):
-            for k, v in module.state_dict().items():
-                out[f"{prefix}.{k}"] = v
-        out["log_alpha"] = self.log_alpha
+            out[f"{prefix}.scaler.mean"] = (module.scaler.mean[:, 0], one)
+            out[f"{prefix}.scaler.inv_std"] = (module.scaler.inv_std[:, 0], one)
+        out["log_alpha"] = (self.log_alpha, one)
+        for name, opt in self._optimizers().items():
+            index = two if name == "critic" else one
+            for i, (m, v) in enumerate(zip(opt.exp_avg, opt.exp_avg_sq, strict=True)):
+                if name == "actor":  # saved in nn.Linear's layout, as the actor's own
+                    m, v = (m[:, 0], v[:, 0]) if i % 2 else (m.transpose(1, 2),
+                                                             v.transpose(1, 2))
+                out[f"optim.{name}.{i}.exp_avg"] = (m, index)
+                out[f"optim.{name}.{i}.exp_avg_sq"] = (v, index)
+        return out
+
+    def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
+        """Seed ``seed``'s flat name -> tensor map (networks, temperature, optimiser moments)
+        for safetensors, in the single-seed layout."""
+        out = {name: tensor[index] for name, (tensor, index) in self._seed_slices(seed).items()}
         out["num_updates"] = torch.tensor(self.num_updates, dtype=torch.int64)
         for name, opt in self._optimizers().items():
-            out |= opt.flat_state(f"optim.{name}.")
+            for i, step in enumerate(opt.step_count):
+                out[f"optim.{name}.{i}.step"] = step
         # safetensors wants contiguous tensors that share no memory
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
-    def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        for prefix, module in (("actor", self.actor), ("critic", self.critic),
-                               ("critic_target", self.critic_target)):
-            sub = {k[len(prefix) + 1:]: v for k, v in state.items() if k.startswith(prefix + ".")}
-            # checkpoints written before observation scaling have none: identity
-            sub.setdefault("scaler.mean", torch.zeros(self.obs_dim))
-            sub.setdefault("scaler.inv_std", torch.ones(self.obs_dim))
-            module.load_state_dict(sub)
+    def load_state_dict(self, state: dict[str, Tensor], seed: int = 0) -> None:
+        """Load a single-seed state (``state_dict``'s layout) into seed ``seed``."""
+        state = dict(state)
+        # checkpoints written before observation scaling have none: identity
+        for prefix in ("actor", "critic", "critic_target"):
+            state.setdefault(f"{prefix}.scaler.mean", torch.zeros(self.obs_dim))
+            state.setdefault(f"{prefix}.scaler.inv_std", torch.ones(self.obs_dim))
+        slices = self._seed_slices(seed)
         with torch.no_grad():
-            self.log_alpha.copy_(state["log_alpha"])
+            for name, (tensor, index) in slices.items():
+                if name.startswith("optim.") and name not in state:
+                    continue  # never stepped: moments stay zero
+                if name not in state:
+                    raise KeyError(f"SAC checkpoint has no {name!r}")
+                tensor[index] = state[name].to(tensor)
+            for name, opt in self._optimizers().items():
+                for i, step in enumerate(opt.step_count):
+                    if f"optim.{name}.{i}.step" in state:
+                        step.copy_(state[f"optim.{name}.{i}.step"].reshape(()))
         self.num_updates = int(state["num_updates"])
-        for name, opt in self._optimizers().items():
-            opt.load_flat_state(state, f"optim.{name}.")
+        self.actor.weights_changed()
 
     def _optimizers(self) -> dict[str, FusedAdam]:
         return {"actor": self.actor_optim, "critic": self.critic_optim, "alpha": self.alpha_optim}

@@ -11,8 +11,9 @@ from rc_offline.errors import RcOfflineError
 def add_commands(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="run every variant and seed of a recipe (resumable)",
                        description="Run a recipe of SPEC section 6: collects missing source "
-                       "datasets, then runs each variant x seed as its own process (with "
-                       "--backend ray: its own Ray task) into runs/<recipe>/<variant>/seed<k>/. "
+                       "datasets, then runs each variant's seeds in shared processes (the seed "
+                       "axis; with --backend ray: a Ray task per run) into "
+                       "runs/<recipe>/<variant>/seed<k>/. "
                        "Finished runs are skipped, interrupted ones resumed; a second `run` "
                        "skips runs that are locked.")
     r.add_argument("recipe", help="recipe file (recipes/v5a.yaml) or name (v5a)")
@@ -31,6 +32,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    "this machine); default: a local Ray instance started and stopped here. "
                    "--runs-dir and --datasets-dir (and this working directory) must be on a "
                    "filesystem every node mounts at the same path")
+    r.add_argument("--seeds-per-process", type=int, default=None, metavar="K",
+                   help="local backend: seeds of one variant per process, their updates "
+                   "stacked into one batched update (default: enough to keep --jobs "
+                   "processes busy, e.g. all 5 with --jobs 1; 1: a process per run)")
     r.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
                    help="override every run's device (default: the recipe's)")
     r.add_argument("--gpus-per-run", type=float, default=0.25,
@@ -83,7 +88,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     result = run_recipe(loaded, args.runs_dir, seeds=args.seeds, jobs=args.jobs,
                         updates=args.updates, datasets_dir=args.datasets_dir,
                         variants=args.variants, backend=args.backend, address=args.address,
-                        device=args.device, gpus_per_run=args.gpus_per_run)
+                        device=args.device, gpus_per_run=args.gpus_per_run,
+                        seeds_per_process=args.seeds_per_process)
     if result.results:
         print(results_table(result.results))
     done = len(result.results) - len(result.failed)

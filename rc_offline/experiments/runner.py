@@ -1,7 +1,10 @@
-"""Run every variant and seed of a recipe: resumable, one process per run, ``jobs`` at a time.
+"""Run every variant and seed of a recipe: resumable, ``jobs`` processes at a time.
 
-Each run is its own ``python -m rc_offline.cli transfer`` process with one torch thread
-(``--threads 1``, ``OMP_NUM_THREADS=1``), writing ``runs/<recipe>/<variant>/seed<k>/``.
+The seeds of one variant share a ``python -m rc_offline.cli transfer --seeds ...`` process
+(the seed axis: their updates stacked into one batched update; ``seeds_per_process`` sets
+how many, 1 gives a process per run), each seed writing ``runs/<recipe>/<variant>/seed<k>/``
+as it would alone. A process gets its share of the cores as torch threads (one per process
+with ``jobs`` >= cores; ``OMP_NUM_THREADS`` likewise).
 A run directory is only ever written by one process: the runner holds
 ``.seed<k>.lock`` beside it (the pid of the runner) from the moment it plans the run until
 the run ends, and a second ``run`` skips locked runs. Finished runs (``summary.json``) are
@@ -259,8 +262,10 @@ ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_
                   "PYTHONUNBUFFERED": "1"}
 
 
-def child_env() -> dict[str, str]:
+def child_env(threads: int = 1) -> dict[str, str]:
     env = {**os.environ, **ONE_THREAD_ENV}
+    for key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        env[key] = str(threads)
     env.setdefault("HF_HUB_OFFLINE", "1")
     return env
 
@@ -273,9 +278,71 @@ def transfer_args(job: Job) -> list[str]:
     return ["transfer", *transfer_argv(config, job.spec.seed, job.spec.out_dir), "--quiet"]
 
 
-def command(job: Job) -> list[str]:
+@dataclasses.dataclass
+class JobGroup:
+    """Runs of one variant, one mode and one config done by one process (the seed axis)."""
+
+    jobs: list[Job]
+    threads: int = 1
+    process: subprocess.Popen | None = None
+    started: float = 0.0
+
+    @property
+    def log_path(self) -> Path:
+        """The process's log: ``seed<k>.log`` for one run, ``seeds_0_1_2.log`` for several
+        (each run's ``seed<k>.log`` then links to it)."""
+        if len(self.jobs) == 1:
+            return self.jobs[0].log_path
+        first = self.jobs[0].spec.out_dir
+        return first.parent / f"seeds_{'_'.join(str(j.spec.seed) for j in self.jobs)}.log"
+
+
+def group_args(group: JobGroup) -> list[str]:
+    """The ``rc-offline transfer`` arguments of a group: ``--seeds`` into the variant's
+    folder, or ``--resume`` of every partial run."""
+    if len(group.jobs) == 1 and group.threads == 1:
+        return transfer_args(group.jobs[0])
+    if group.jobs[0].mode == "resume":
+        return ["transfer", "--resume",
+                *[str(partial_path(j.spec.out_dir)) for j in group.jobs], "--quiet"]
+    first = group.jobs[0].spec
+    config = dataclasses.replace(first.config, threads=group.threads)
+    seeds = ",".join(str(j.spec.seed) for j in group.jobs)
+    argv = transfer_argv(config, first.seed, first.out_dir)
+    flags = argv[argv.index("--out") + 2:]  # the config's flags, after --seed and --out
+    return ["transfer", *flags, "--seeds", seeds, "--out", str(first.out_dir.parent), "--quiet"]
+
+
+def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int) -> list[JobGroup]:
+    """Put the runs of one variant (same mode, same config) into processes of
+    ``seeds_per_process`` seeds. None: as many as keep ``jobs`` processes busy (all seeds of
+    a variant when there are at least ``jobs`` variants). Each process gets its share of the
+    cores as threads: a stacked update is large enough to use a second thread (measured in
+    docs/BENCHMARKS.md), a single run's is not (one thread, as before)."""
+    buckets: dict[tuple, list[Job]] = {}
+    for job in todo:
+        key = (str(job.spec.out_dir.parent), job.mode)
+        if job.spec.out_dir.name != f"seed{job.spec.seed}":
+            key = (*key, job.spec.label)  # not the recipe layout: a process of its own
+        buckets.setdefault(key, []).append(job)
+    groups = []
+    for bucket in buckets.values():
+        size = seeds_per_process
+        if size is None:
+            processes = max(1, -(-jobs // len(buckets)))
+            size = -(-len(bucket) // processes)
+        for i in range(0, len(bucket), size):
+            groups.append(JobGroup(bucket[i:i + size]))
+    threads = max(1, (os.cpu_count() or 1) // max(1, min(jobs, len(groups))))
+    for group in groups:
+        group.threads = threads if len(group.jobs) > 1 else 1
+    return groups
+
+
+def command(job: Job | JobGroup) -> list[str]:
     """The local backend's child process: ``rc-offline transfer`` in a fresh interpreter."""
-    return [sys.executable, "-m", "rc_offline.cli", *transfer_args(job)]
+    argv = transfer_args(job) if isinstance(job, Job) else group_args(job)
+    return [sys.executable, "-m", "rc_offline.cli", *argv]
 
 
 def run_in_this_process(job: Job, header: list[str] | None = None,
@@ -341,12 +408,17 @@ class _LastLine(io.TextIOBase):
         super().close()
 
 
-def _launch(job: Job) -> None:
-    job.log_path.parent.mkdir(parents=True, exist_ok=True)
-    with job.log_path.open("w") as fh:
-        job.process = subprocess.Popen(command(job), stdout=fh, stderr=subprocess.STDOUT,
-                                       stdin=subprocess.DEVNULL, env=child_env())
-    job.started = time.perf_counter()
+def _launch(group: JobGroup) -> None:
+    group.log_path.parent.mkdir(parents=True, exist_ok=True)
+    for job in group.jobs:  # each run's own log name leads to its process's log
+        if job.log_path != group.log_path:
+            job.log_path.unlink(missing_ok=True)
+            job.log_path.symlink_to(group.log_path.name)
+    with group.log_path.open("w") as fh:
+        group.process = subprocess.Popen(command(group), stdout=fh, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL,
+                                         env=child_env(group.threads))
+    group.started = time.perf_counter()
 
 
 def _last_line(path: Path) -> str:
@@ -394,17 +466,26 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                datasets_dir: str | Path = "datasets", log: Log = _stderr,
                variants: list[str] | None = None, backend: str = "local",
                address: str | None = None, device: str | None = None,
-               gpus_per_run: float = 0.25) -> RecipeResult:
+               gpus_per_run: float = 0.25,
+               seeds_per_process: int | None = None) -> RecipeResult:
     """Run (or resume) every variant x seed of ``loaded``; returns what happened.
 
     ``backend="local"``: ``jobs`` processes at a time (default 1). ``backend="ray"``: one Ray
     task per run on the cluster at ``address`` (None: a local Ray instance with ``jobs`` CPUs,
     default all), at most ``jobs`` runs in flight when given. ``device`` overrides the
-    recipe's; a ``cuda`` run reserves ``gpus_per_run`` of a GPU on Ray."""
+    recipe's; a ``cuda`` run reserves ``gpus_per_run`` of a GPU on Ray.
+    ``seeds_per_process`` (local backend): seeds of a variant per process, stepped together
+    (None: enough to keep ``jobs`` processes busy; 1: a process per run). The Ray backend
+    runs one seed per task."""
     if backend not in BACKENDS:
         raise RcOfflineError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if jobs is not None and jobs < 1:
         raise RcOfflineError(f"--jobs must be >= 1, got {jobs}")
+    if seeds_per_process is not None and seeds_per_process < 1:
+        raise RcOfflineError(f"--seeds-per-process must be >= 1, got {seeds_per_process}")
+    if backend == "ray" and (seeds_per_process or 1) > 1:
+        raise RcOfflineError("--seeds-per-process > 1 is for the local backend; the Ray "
+                             "backend runs one seed per task (drop the flag)")
     if backend == "ray":
         from rc_offline.experiments import ray_backend
 
@@ -430,7 +511,7 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
             jobs = jobs or 1
             log(f"{loaded.id}: {_plan_line(specs, counts)}; {min(jobs, max(len(todo), 1))} at "
                 "a time")
-            results = _execute(todo, jobs, log)
+            results = _execute(todo, jobs, log, seeds_per_process)
     finally:
         for job in todo:
             release_lock(job.spec.out_dir)
@@ -442,36 +523,45 @@ def _plan_line(specs: list[RunSpec], counts: dict[str, int]) -> str:
             f"{counts['resume']} to resume, {counts['start']} to start")
 
 
-def _execute(todo: list[Job], jobs: int, log: Log) -> list[RunResult]:
-    pending, running, results = deque(todo), [], []
-    progress = Progress(len(todo), jobs, log)
+def _execute(todo: list[Job], jobs: int, log: Log,
+             seeds_per_process: int | None = None) -> list[RunResult]:
+    groups = group_jobs(todo, seeds_per_process, jobs)
+    pending, running, results = deque(groups), [], []
+    # a process finishing k runs at once: ETA slots are runs, jobs processes of k each
+    per_process = max((len(g.jobs) for g in groups), default=1)
+    progress = Progress(len(todo), jobs * per_process, log)
+
+    def runs(groups) -> int:
+        return sum(len(g.jobs) for g in groups)
+
     try:
         while pending or running:
             while pending and len(running) < jobs:
-                job = pending.popleft()
-                _launch(job)
-                running.append(job)
+                group = pending.popleft()
+                _launch(group)
+                running.append(group)
             time.sleep(POLL_S)
-            for job in [j for j in running if j.process.poll() is not None]:
-                running.remove(job)
-                results.append(_finish(job))
-                progress.finished(results[-1], running=len(running), left=len(pending))
+            for group in [g for g in running if g.process.poll() is not None]:
+                running.remove(group)
+                for job in group.jobs:
+                    results.append(_finish(group, job))
+                    progress.finished(results[-1], running=runs(running), left=runs(pending))
     except BaseException:
-        for job in running:  # leave .partial checkpoints behind for the next `run`
-            job.process.terminate()
-        for job in running:
+        for group in running:  # leave .partial checkpoints behind for the next `run`
+            group.process.terminate()
+        for group in running:
             try:
-                job.process.wait(timeout=10)
+                group.process.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                job.process.kill()
-                job.process.wait()
+                group.process.kill()
+                group.process.wait()
         raise
     return results
 
 
-def _finish(job: Job) -> RunResult:
-    return run_result(job.spec, job.process.returncode, time.perf_counter() - job.started,
-                      job.log_path)
+def _finish(group: JobGroup, job: Job) -> RunResult:
+    return run_result(job.spec, group.process.returncode, time.perf_counter() - group.started,
+                      group.log_path)
 
 
 # -- progress ---------------------------------------------------------------------------------

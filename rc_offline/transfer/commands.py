@@ -15,11 +15,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        "flags: arm1/euclid mixed dataset -> arm2/manhattan, budget 1k (V5a).")
     add_config_flags(p)
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--seeds", default=None, metavar="0-4|0,2,5",
+                   help="several seeds in this one process, their updates stacked into one "
+                   "batched update (the seed axis); each seed still writes its own run "
+                   "directory: OUT/seed<k> with --out, else the default per seed")
     p.add_argument("--out", type=Path, default=None,
-                   help="run directory (default runs/<kind>-<robot>-<task>-b<budget>-s<seed>)")
+                   help="run directory (default runs/<kind>-<robot>-<task>-b<budget>-s<seed>); "
+                   "with --seeds, the folder of their seed<k> directories")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
-    p.add_argument("--resume", type=Path, default=None, metavar="RUN",
-                   help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--resume", type=Path, nargs="+", default=None, metavar="RUN",
+                   help="continue interrupted runs from their last checkpoints (several runs "
+                   "of one config continue together, as --seeds)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--no-video", dest="video", action="store_false",
                    help="skip the final policy video (policy-ROBOT-TASK.mp4/.png, ~1 s)")
@@ -34,6 +40,23 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="also write policy-ROBOT-TASK.mp4 (3 evaluation episodes, goal "
                    "marked) and its still .png into the run directory")
     e.set_defaults(handler=cmd_evaluate)
+
+
+def seed_list(text: str) -> list[int]:
+    """``0-4`` -> [0, 1, 2, 3, 4]; ``0,2,5`` -> [0, 2, 5]; distinct seeds >= 0."""
+    from rc_offline.errors import RcOfflineError
+
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            seeds += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise RcOfflineError(f"--seeds: expected distinct seeds >= 0 like 0-4 or 0,2,5, got "
+                             f"{text!r}")
+    return seeds
 
 
 def default_out(config, seed: int) -> Path:
@@ -62,21 +85,30 @@ def after_write_error(partial: Path) -> str:
     return "run the same transfer again (no checkpoint had been written, so nothing was kept)"
 
 
+def run_outs(config, seeds: list[int] | None, seed: int, out: Path | None) -> list[Path]:
+    """The run directory of each seed: ``--out`` itself for one ``--seed``, ``OUT/seed<k>``
+    for ``--seeds`` (the layout of ``rc-offline run``), else the default per seed."""
+    if seeds is None:
+        return [out or default_out(config, seed)]
+    return [out / f"seed{k}" if out else default_out(config, k) for k in seeds]
+
+
 def cmd_transfer(args: argparse.Namespace) -> int:
     from rc_offline.errors import as_write_error, release_frames
-    from rc_offline.transfer.single import resume_transfer, run_transfer
+    from rc_offline.transfer.single import resume_transfers, run_transfer_seeds
 
     partial = None
     try:
         if args.resume is not None:
-            partial = partial_of(args.resume)
-            path, summary = resume_transfer(args.resume, progress=not args.quiet,
-                                            video=args.video)
+            partial = partial_of(args.resume[0])
+            results = resume_transfers(args.resume, progress=not args.quiet, video=args.video)
         else:
             config = config_from_args(args)
-            out = args.out or default_out(config, args.seed)
-            partial = partial_of(out)
-            path, summary = run_transfer(config, args.seed, out, overwrite=args.overwrite,
+            several = None if args.seeds is None else seed_list(args.seeds)
+            seeds = several or [args.seed]
+            outs = run_outs(config, several, args.seed, args.out)
+            partial = partial_of(outs[0])
+            results = run_transfer_seeds(config, seeds, outs, overwrite=args.overwrite,
                                          progress=not args.quiet, video=args.video)
     except Exception as err:
         # one place for every write of a run (config, metrics, checkpoint, plots, video,
@@ -89,12 +121,13 @@ def cmd_transfer(args: argparse.Namespace) -> int:
             raise
         release_frames(err)  # a Ray worker lives on: close what the failed write held open
         raise failed.instead(after_write_error(partial)) from None
-    print(f"run: {path}")
-    print(f"target {summary['target_world']}: normalised score {summary['final_score']:.1f}, "
-          f"success {summary['final_success']:.2f}, return {summary['final_return']:.2f} "
-          f"(expert {summary['expert_return']:.2f}), target steps "
-          f"{summary['target_steps_used']}/{summary['target_budget']}, "
-          f"{summary['wall_s']:.0f} s")
+    for path, summary in results:
+        print(f"run: {path}")
+        print(f"target {summary['target_world']}: normalised score "
+              f"{summary['final_score']:.1f}, success {summary['final_success']:.2f}, return "
+              f"{summary['final_return']:.2f} (expert {summary['expert_return']:.2f}), target "
+              f"steps {summary['target_steps_used']}/{summary['target_budget']}, "
+              f"{summary['wall_s']:.0f} s")
     return 0
 
 

@@ -31,11 +31,9 @@ import dataclasses
 
 import torch
 
-from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.agents.sac import Batch, SACConfig
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
 from rc_offline.envs.tasks import (
-    ACTION_DIM,
-    OBS_DIM,
     relabel_transitions,
     sample_goals_torch,
     task_reward,
@@ -44,6 +42,7 @@ from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.seeds import SeedSlot, StepRequests
 from rc_offline.transfer.single import (
     TargetBuffer,
     TransferRun,
@@ -151,7 +150,7 @@ class CoTrainRun(TransferRun):
         return load_one_source(self.config, self.config.source[0], self.device)
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
-                 progress: bool = True):
+                 progress: bool = True, seeds: SeedSlot | None = None):
         refuse_unsupported(config, "cotrain")
         if not config.source:
             raise RcOfflineError("--algorithm cotrain needs a source dataset (--source)")
@@ -165,7 +164,7 @@ class CoTrainRun(TransferRun):
                                  f"{self.beta}, r_co {self.r_co}")
         # Algorithm 1's set-up with R1's dataset as the source: target world, budget, buffer,
         # pi_target, theta_st classifiers, reward model, schedule, references
-        super().__init__(config, seed, rundir, progress)
+        super().__init__(config, seed, rundir, progress, seeds)
         self.prior = self._load_prior()
         n_prior = 0 if self.prior is None else len(self.prior)
         if n_prior:  # R2's own data joins its budgeted transitions (it is not budgeted)
@@ -176,7 +175,7 @@ class CoTrainRun(TransferRun):
         self.n_prior = n_prior
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
                                init_alpha=config.init_alpha)
-        self.source_agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+        self.source_agent = self.new_agent(sac_config)
         self.scale_observations(self.source_agent)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
         if self.classifiers is not None:
@@ -243,16 +242,17 @@ class CoTrainRun(TransferRun):
         return Batch(alpha_scale=scale, **cat), stats
 
     # -- one iteration of Algorithm 2 -------------------------------------------------------
-    def step(self) -> dict[str, torch.Tensor]:
+    def step_requests(self) -> StepRequests:
         self.mixing = self.updates % self.r_co == 0
         if self.classifiers is not None:
             self.classifiers.mixing = self.mixing
             self.classifiers.last_reverse = {}
-        metrics = super().step()  # target step, theta_st + theta_ts, pi_target update
+        # target step, theta_st + theta_ts, pi_target update
+        metrics = yield from super().step_requests()
         if self.classifiers is not None and self.classifiers.last_reverse:
             metrics["classifier_loss_reverse"] = self.classifiers.last_reverse["loss"]
         batch, stats = self._source_learner_batch()
-        learned = self.source_agent.update(batch)
+        learned = yield self.source_agent, batch
         metrics.update({f"source_{k}": learned[k] for k in
                         ("critic_loss", "actor_loss", "alpha", "q_mean")})
         metrics.update(stats)

@@ -32,12 +32,10 @@ import json
 import numpy as np
 import torch
 
-from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.agents.sac import Batch, SACConfig
 from rc_offline.cards import RobotCard, TaskCard
 from rc_offline.envs.evaluation import ActorPolicy, References, evaluate, references
 from rc_offline.envs.tasks import (
-    ACTION_DIM,
-    OBS_DIM,
     relabel_transitions,
     sample_goals_torch,
     task_reward,
@@ -52,6 +50,7 @@ from rc_offline.transfer.cotrain import (
 )
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
 from rc_offline.transfer.single import Compensation, TargetBuffer, TransferRun
 from rc_offline.transfer.sources import SourceData
 
@@ -116,7 +115,7 @@ class GridWorld:
     name: str
     robot: RobotCard
     task: TaskCard
-    agent: SAC
+    agent: SeedMember
     pool: SourceData | TargetBuffer
     refs: References
     explorer: ThetaController
@@ -155,7 +154,7 @@ class MultiTransferRun(TransferRun):
         return load_one_source(self.config, self.config.source[0], self.device)
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
-                 progress: bool = True):
+                 progress: bool = True, seeds: SeedSlot | None = None):
         refuse_unsupported(config, "multi")
         if len(config.source) != 2:
             raise RcOfflineError("--algorithm multi takes two source datasets: M11 = (R1, T1) "
@@ -168,7 +167,7 @@ class MultiTransferRun(TransferRun):
             raise RcOfflineError(f"multi: mix_alpha must be in [0, 1], got {self.mix_alpha}")
         # Algorithm 1's set-up for the primary target with M11 as source: the primary
         # TargetWorld, its buffer and learner, the schedule, references, RNG
-        super().__init__(config, seed, rundir, progress)
+        super().__init__(config, seed, rundir, progress, seeds)
         d11 = self.source
         d22 = load_one_source(config, config.source[1], self.device)
         r1, t1, r2, t2 = d11.robot, d11.task, d22.robot, d22.task
@@ -199,8 +198,8 @@ class MultiTransferRun(TransferRun):
                              references(robot, task, config.eval_episodes),
                              ThetaController(config.explore_theta), target)
 
-        def new_agent() -> SAC:
-            agent = SAC(OBS_DIM, ACTION_DIM, sac_config, device=self.device)
+        def new_agent() -> SeedMember:
+            agent = self.new_agent(sac_config)
             self.scale_observations(agent)
             return agent
 
@@ -301,14 +300,15 @@ class MultiTransferRun(TransferRun):
         return Batch(alpha_scale=scale, **cat), stats
 
     # -- one iteration of Algorithm 3 ---------------------------------------------------------
-    def step(self) -> dict[str, torch.Tensor]:
+    def step_requests(self) -> StepRequests:
         for name in ("M12", "M21"):
             for _ in range(self.target_steps_due(self.worlds[name].target)):
                 self._take_world_step(self.worlds[name])
         metrics = dict(self._update_dynamics())
         for name, world in self.worlds.items():
             batch, stats = self._world_batch(world)
-            self.world_metrics[name] = {**world.agent.update(batch), **stats}
+            learned = yield world.agent, batch
+            self.world_metrics[name] = {**learned, **stats}
         metrics.update(self.world_metrics[self.primary])
         self.updates += 1
         return metrics

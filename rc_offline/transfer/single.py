@@ -33,6 +33,16 @@ from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.rundir import RunDirectory, final_policy_video
+from rc_offline.transfer.seeds import (
+    SeedGroup,
+    SeedMember,
+    SeedSlot,
+    SeedStreams,
+    StepRequests,
+    active,
+    alone,
+    lockstep,
+)
 from rc_offline.transfer.sources import SourceData, load_sources
 
 CLASSIFIER_FEATURES = {"robot": list(ROBOT_STATE), "invariant": list(INVARIANT_STATE),
@@ -123,8 +133,11 @@ class TransferRun:
     extra_metric_columns: tuple[str, ...] = ()  # CSV columns after METRIC_COLUMNS (Alg. 2, 3)
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
-                 progress: bool = True):
+                 progress: bool = True, seeds: SeedSlot | None = None):
+        """``seeds``: this run's place among seeds stepped together (:mod:`.seeds`); None
+        for a run alone."""
         self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
+        self.seed_slot = seeds or alone()
         torch.set_num_threads(config.threads)
         torch.manual_seed(seed)
         self.device = resolve_device(config.device)
@@ -135,7 +148,7 @@ class TransferRun:
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer(max(budget, 1), self.device)
-        self.agent = SAC(OBS_DIM, ACTION_DIM, self.sac_config(), device=self.device)
+        self.agent = self.new_agent(self.sac_config())
         self.observation_stats = self._observation_stats()
         self.scale_observations(self.agent)
         self.classifiers = self._make_classifiers() if self.comp.dynamics else None
@@ -171,6 +184,11 @@ class TransferRun:
         """The source buffer (Algorithms 2 and 3 override this: they load one world each)."""
         return load_sources(self.config, self.device)
 
+    def new_agent(self, config: SACConfig) -> SeedMember:
+        """A learner for this run: its seed's member of a stacked SAC, drawn from the RNG
+        now (as a single-seed SAC would be)."""
+        return self.seed_slot.learner(OBS_DIM, ACTION_DIM, config, self.device)
+
     def sac_config(self) -> SACConfig:
         """The learner's settings: BC on the recorded goals, advantage-weighted BC on the
         relabelled ones (their actions were taken for another goal)."""
@@ -196,7 +214,7 @@ class TransferRun:
             obs = self._relabel(obs.clone(), None, round(n * self.config.relabel_fraction))[0]
         return obs.mean(0), obs.std(0, unbiased=False)
 
-    def scale_observations(self, agent: SAC) -> None:
+    def scale_observations(self, agent: SeedMember) -> None:
         """Give ``agent`` the run's observation statistics (identity when there are none)."""
         if self.observation_stats is not None:
             agent.set_observation_stats(*self.observation_stats)
@@ -215,7 +233,7 @@ class TransferRun:
                 next_obs[:k] = new_next
         return obs, next_obs
 
-    def dynamics_weight(self, agent: SAC) -> torch.Tensor | float:
+    def dynamics_weight(self, agent: SeedMember) -> torch.Tensor | float:
         """The weight of delta_r_dynamics in ``agent``'s rewards (``dynamics_temperature``)."""
         if self.config.dynamics_temperature:
             return self.config.w_dynamics * agent.alpha
@@ -455,7 +473,10 @@ class TransferRun:
         return self.reward_model.update(tb.obs[idx], tb.action[idx], tb.next_obs[idx],
                                         tb.reward[idx])
 
-    def step(self) -> dict[str, torch.Tensor]:
+    def step_requests(self) -> StepRequests:
+        """One update of Algorithm 1, as a generator: it yields ``(learner, batch)`` where
+        the learner must take a gradient step and is sent that step's metrics, so the
+        updates of K seeds can be one stacked update (:func:`.seeds.lockstep`)."""
         for _ in range(self.target_steps_due()):
             self._take_target_step()
         if self.online is not None and self.updates % self.source_every == 0:
@@ -464,10 +485,14 @@ class TransferRun:
         if self.reward_model is not None:
             metrics.update(self._update_reward_model())
         batch, stats = self._batch()
-        metrics.update(self.agent.update(batch))
+        metrics.update((yield self.agent, batch))
         metrics.update(stats)
         self.updates += 1
         return metrics
+
+    def step(self) -> dict[str, torch.Tensor]:
+        """One update of this run alone."""
+        return lockstep([self.step_requests()], None)[0]
 
     # -- evaluation, checkpoints -------------------------------------------------------------
     def evaluate(self) -> dict[str, float]:
@@ -530,32 +555,47 @@ class TransferRun:
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self) -> dict:
-        cfg = self.config
-        bar = _progress(cfg.updates, self.updates, self.show_progress)
+        """Run to the end alone; returns the summary."""
+        return run_together([self], None)[0]
+
+    def begin(self) -> None:
+        """Before the first update of this process: progress bar, the update-0 evaluation."""
+        self._bar = _progress(self.config.updates, self.updates, self.show_progress)
         # resumed from the final checkpoint (killed while finishing): no update runs, so the
         # summary takes the last logged evaluation
-        latest: dict = self.rundir.last_metrics() if self.updates else {}
-        last_time, last_updates = time.perf_counter(), self.updates
+        self._latest: dict = self.rundir.last_metrics() if self.updates else {}
+        self._last_time, self._last_updates = time.perf_counter(), self.updates
         if self.updates == 0:
-            self._log({"updates": 0, **self.evaluate()},
-                      last_time, last_updates)
+            self._log({"updates": 0, **self.evaluate()}, self._last_time, self._last_updates)
         # latest value of every training metric (some are not computed on every update)
-        metrics: dict[str, torch.Tensor] = {}
-        while self.updates < cfg.updates:
-            metrics.update(self.step())
-            bar.update(1)
-            if self.updates % cfg.eval_every == 0 or self.updates == cfg.updates:
-                row = {"updates": self.updates, **metrics_to_floats(metrics), **self.evaluate()}
-                latest = self._log(row, last_time, last_updates)
-                last_time, last_updates = time.perf_counter(), self.updates
-                bar.set_postfix(target_steps=self.target.used, score=f"{latest['eval_score']:.1f}",
-                                ups=f"{latest['updates_per_s']:.0f}")
-            if self.updates % cfg.checkpoint_every == 0 or self.updates == cfg.updates:
-                self.save_checkpoint()
-        bar.close()
+        self._metrics: dict[str, torch.Tensor] = {}
+
+    @property
+    def finished(self) -> bool:
+        return self.updates >= self.config.updates
+
+    def after_update(self, metrics: dict[str, torch.Tensor]) -> None:
+        """Progress, evaluation and log row, checkpoint: what follows each update."""
+        cfg = self.config
+        self._metrics.update(metrics)
+        self._bar.update(1)
+        if self.updates % cfg.eval_every == 0 or self.updates == cfg.updates:
+            row = {"updates": self.updates, **metrics_to_floats(self._metrics),
+                   **self.evaluate()}
+            self._latest = self._log(row, self._last_time, self._last_updates)
+            self._last_time, self._last_updates = time.perf_counter(), self.updates
+            self._bar.set_postfix(target_steps=self.target.used,
+                                  score=f"{self._latest['eval_score']:.1f}",
+                                  ups=f"{self._latest['updates_per_s']:.0f}")
+        if self.updates % cfg.checkpoint_every == 0 or self.updates == cfg.updates:
+            self.save_checkpoint()
+
+    def end(self) -> dict:
+        """After the last update: online rollouts, final diagnostics; returns the summary."""
+        self._bar.close()
         if self.online is not None:
             self._log_online_rollouts()
-        summary = self.summary(latest)
+        summary = self.summary(self._latest)
         diagnostics = self._final_dynamics_diagnostics()
         if diagnostics is not None:
             summary["dynamics_diagnostics"] = diagnostics
@@ -639,21 +679,34 @@ def run_class(algorithm: str):
     return getattr(importlib.import_module(module), name)
 
 
-def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
-                 progress: bool = True, video: bool = True) -> tuple[Path, dict]:
-    """A run as a pure function of (config, seed): writes one run directory, returns it."""
-    rundir = RunDirectory.create(out, overwrite=overwrite)
-    try:
-        rundir.write_config({"seed": seed, **config.resolved()})
-        run = run_class(config.algorithm)(config, seed, rundir, progress)
-        summary = run.run()
-    except BaseException:
-        # the partial directory stays for --resume only if a checkpoint exists
-        if not (rundir.path / "checkpoint.safetensors").exists():
-            import shutil
+def run_together(runs: list[TransferRun], streams: SeedStreams | None) -> list[dict]:
+    """Run K runs of one :class:`.seeds.SeedGroup` to their end, every update of theirs one
+    stacked update; each run's own work happens in its seed's stream. Returns the summaries."""
+    if len({run.updates for run in runs}) > 1:
+        raise ValueError("runs stepped together must be at the same update")
+    for k, run in enumerate(runs):
+        with active(streams, k):
+            run.begin()
+    while not runs[0].finished:
+        metrics = lockstep([run.step_requests() for run in runs], streams)
+        for k, run in enumerate(runs):
+            with active(streams, k):
+                run.after_update(metrics[k])
+    summaries = []
+    for k, run in enumerate(runs):
+        with active(streams, k):
+            summaries.append(run.end())
+    return summaries
 
-            shutil.rmtree(rundir.path, ignore_errors=True)
-        raise
+
+def seed_group(seeds: list[int], device: str) -> tuple[SeedGroup, SeedStreams | None]:
+    """The group K seeds are stepped in (one seed alone: no streams to swap)."""
+    streams = SeedStreams(seeds, resolve_device(device)) if len(seeds) > 1 else None
+    return SeedGroup(len(seeds), streams), streams
+
+
+def _finish(rundir: RunDirectory, run: TransferRun, summary: dict,
+            video: bool) -> tuple[Path, dict]:
     from rc_offline.transfer.plots import plot_learning_curve
 
     plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
@@ -662,26 +715,100 @@ def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool =
     return rundir.finish(summary), summary
 
 
-def resume_transfer(path: Path, progress: bool = True, video: bool = True) -> tuple[Path, dict]:
+def _drop_unresumable(rundirs: list[RunDirectory]) -> None:
+    """After a failure: a partial directory stays for --resume only if it has a checkpoint."""
+    import shutil
+
+    for rundir in rundirs:
+        if not (rundir.path / "checkpoint.safetensors").exists():
+            shutil.rmtree(rundir.path, ignore_errors=True)
+
+
+def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
+                 progress: bool = True, video: bool = True) -> tuple[Path, dict]:
+    """A run as a pure function of (config, seed): writes one run directory, returns it."""
+    return run_transfer_seeds(config, [seed], [out], overwrite, progress, video)[0]
+
+
+def run_transfer_seeds(config: TransferConfig, seeds: list[int], outs: list[Path],
+                       overwrite: bool = False, progress: bool = True,
+                       video: bool = True) -> list[tuple[Path, dict]]:
+    """K runs of one config in this process, stepped together (the seed axis): each seed
+    writes the run directory it would write alone, with the same results up to fp32
+    round-off of the stacked matmuls."""
+    group, streams = seed_group(seeds, config.device)
+    rundirs: list[RunDirectory] = []
+    runs: list[TransferRun] = []
+    try:
+        for k, (seed, out) in enumerate(zip(seeds, outs, strict=True)):
+            rundir = RunDirectory.create(out, overwrite=overwrite)
+            rundirs.append(rundir)
+            rundir.write_config({"seed": seed, **config.resolved()})
+            with active(streams, k):
+                runs.append(run_class(config.algorithm)(config, seed, rundir,
+                                                        progress and k == 0, group.slot(k)))
+        summaries = run_together(runs, streams)
+    except BaseException:
+        _drop_unresumable(rundirs)
+        raise
+    return [_finish(d, r, s, video) for d, r, s in zip(rundirs, runs, summaries, strict=True)]
+
+
+def _reopen(path: Path) -> tuple[RunDirectory, TransferConfig, int, int]:
+    """A partial run's directory, config, seed and the update its checkpoint is at."""
+    from rc_offline.errors import RcOfflineError
+
     rundir = RunDirectory.reopen(path)
     data = rundir.read_config()
     seed = data.pop("seed", None)
     if isinstance(seed, bool) or not isinstance(seed, int):
-        from rc_offline.errors import RcOfflineError
-
         raise RcOfflineError(f"{rundir.path / 'config.yaml'}: field 'seed' must be an integer, "
                              f"got {seed!r}; the run directory is damaged")
     config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
-    run = run_class(config.algorithm)(config, seed, rundir, progress)
+    updates = 0
     if (rundir.path / "checkpoint.safetensors").exists():
-        run.restore()
-    summary = run.run()
-    from rc_offline.transfer.plots import plot_learning_curve
+        updates = int(rundir.load_checkpoint()[1]["updates"])
+    return rundir, config, seed, updates
 
-    plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
-    if video:
-        final_policy_video(rundir, run, summary)
-    return rundir.finish(summary), summary
+
+def resume_transfer(path: Path, progress: bool = True, video: bool = True) -> tuple[Path, dict]:
+    return resume_transfers([path], progress, video)[0]
+
+
+def resume_transfers(paths: list[Path], progress: bool = True,
+                     video: bool = True) -> list[tuple[Path, dict]]:
+    """Continue interrupted runs of one config from their checkpoints, stepped together;
+    runs whose checkpoints are at different updates continue in one group per update."""
+    from rc_offline.errors import RcOfflineError
+
+    entries: list[tuple[RunDirectory, TransferConfig, int, int]] = []
+    try:
+        for path in paths:
+            entries.append(_reopen(Path(path)))
+        if any(e[1] != entries[0][1] for e in entries):
+            raise RcOfflineError("transfer --resume: runs resumed together must share their "
+                                 "settings (all but the seed); resume them one at a time")
+    except BaseException:
+        for rundir, *_ in entries:  # nothing ran: the runs are as they were
+            (rundir.path / ".lock").unlink(missing_ok=True)
+        raise
+    results: dict[Path, tuple[Path, dict]] = {}
+    for updates in sorted({e[3] for e in entries}):
+        part = [e for e in entries if e[3] == updates]
+        config = part[0][1]
+        group, streams = seed_group([e[2] for e in part], config.device)
+        runs = []
+        for k, (rundir, _, seed, _) in enumerate(part):
+            with active(streams, k):
+                run = run_class(config.algorithm)(config, seed, rundir,
+                                                  progress and k == 0, group.slot(k))
+                if (rundir.path / "checkpoint.safetensors").exists():
+                    run.restore()
+            runs.append(run)
+        summaries = run_together(runs, streams)
+        for (rundir, *_), run, summary in zip(part, runs, summaries, strict=True):
+            results[rundir.path] = _finish(rundir, run, summary, video)
+    return [results[e[0].path] for e in entries]
 
 
 def load_policy(run: Path, device: str = "cpu") -> SAC:

@@ -1,0 +1,208 @@
+"""The seed axis of the run loops: K runs of one variant stepped together in one process.
+
+A SAC update of these small networks is mostly per-operation overhead (issue 15): K seeds'
+updates as one stacked update (:class:`~rc_offline.agents.sac.SAC` with ``seeds=K``) pay it
+once. Everything else stays per seed: each seed keeps its own :class:`TransferRun` (target
+world and exact budget, buffers, classifiers, evaluation, run directory, checkpoint), and
+only the learning requests of the K runs meet in one stacked update.
+
+- :class:`SeedStreams`: one random stream per seed. A seed's own code runs inside
+  ``streams.active(k)``, which swaps the global torch RNG to seed k's stream, so every draw
+  it makes (network initialisation, classifier noise, policy noise while acting) is the draw
+  a process running that seed alone makes. The stacked learner draws its update noise from
+  the same streams' generators. Without streams (one seed, the default) nothing is swapped
+  and the global RNG is the seed's stream.
+- :class:`SeedGroup` hands out the learners: a run's n-th learner is seed k's member of the
+  group's n-th stacked SAC (Algorithm 2 has two learners per run, Algorithm 3 four).
+- :class:`SeedMember`: one seed's view of a stacked learner, with the single-seed interface.
+- :func:`lockstep` drives the K runs' step generators (``TransferRun.step_requests``): each
+  yields ``(member, batch)`` when it needs an update and gets that member's metrics back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Generator, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from rc_offline.agents.sac import SAC, Batch, SACConfig, stack_batches
+
+# what a run's step yields and gets back: (learner, batch) -> that learner's metrics
+StepRequests = Generator[tuple["SeedMember", Batch], dict[str, Tensor], dict[str, Tensor]]
+
+
+class SeedStreams:
+    """Per-seed torch random streams (CPU, and the run's CUDA device when there is one)."""
+
+    def __init__(self, seeds: Sequence[int], device: torch.device):
+        self.device = device
+        self.cpu = [torch.Generator().manual_seed(s) for s in seeds]
+        self.cuda = ([torch.Generator(device=device).manual_seed(s) for s in seeds]
+                     if device.type == "cuda" else None)
+
+    @property
+    def generators(self) -> list[torch.Generator]:
+        """The generators the stacked learner draws its update noise from, one per seed."""
+        return self.cuda if self.cuda is not None else self.cpu
+
+    @contextlib.contextmanager
+    def active(self, k: int) -> Iterator[None]:
+        """Run a block with the global RNG set to seed ``k``'s stream (kept afterwards)."""
+        saved = torch.get_rng_state()
+        torch.set_rng_state(self.cpu[k].get_state())
+        if self.cuda is not None:
+            saved_cuda = torch.cuda.get_rng_state(self.device)
+            torch.cuda.set_rng_state(self.cuda[k].get_state(), self.device)
+        try:
+            yield
+        finally:
+            self.cpu[k].set_state(torch.get_rng_state())
+            torch.set_rng_state(saved)
+            if self.cuda is not None:
+                self.cuda[k].set_state(torch.cuda.get_rng_state(self.device))
+                torch.cuda.set_rng_state(saved_cuda, self.device)
+
+
+def active(streams: SeedStreams | None, k: int):
+    """``streams.active(k)``, or nothing to swap for a run alone."""
+    return contextlib.nullcontext() if streams is None else streams.active(k)
+
+
+class SeedMember:
+    """Seed ``k``'s view of a stacked learner: what a run uses of a single-seed SAC."""
+
+    def __init__(self, stack: SAC, k: int):
+        self.stack, self.k = stack, k
+
+    @property
+    def config(self) -> SACConfig:
+        return self.stack.config
+
+    @property
+    def device(self) -> torch.device:
+        return self.stack.device
+
+    @property
+    def num_updates(self) -> int:
+        return self.stack.num_updates
+
+    @property
+    def alpha(self) -> Tensor:
+        return self.stack.log_alpha.detach()[self.k].exp()
+
+    # the stacked modules, for tests and tools that look inside (seed k is index k, or
+    # 2k and 2k + 1 for the critics' heads)
+    @property
+    def actor(self):
+        return self.stack.actor
+
+    @property
+    def critic(self):
+        return self.stack.critic
+
+    @property
+    def log_alpha(self) -> Tensor:
+        return self.stack.log_alpha
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        return self.stack.act(obs, deterministic, seed=self.k)
+
+    def update(self, batch: Batch) -> dict[str, Tensor]:
+        """One update of a learner with this seed alone; stacked seeds update together."""
+        if self.stack.seeds != 1:
+            raise RuntimeError("a stacked learner updates all its seeds at once: drive the "
+                               "runs with rc_offline.transfer.seeds.lockstep")
+        return self.stack.update(batch)
+
+    def set_observation_stats(self, mean: Tensor, std: Tensor) -> None:
+        self.stack.set_observation_stats(mean, std, seed=self.k)
+
+    def hparams(self) -> dict:
+        return self.stack.hparams()
+
+    def state_dict(self) -> dict[str, Tensor]:
+        return self.stack.state_dict(self.k)
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        self.stack.load_state_dict(state, self.k)
+
+
+class SeedGroup:
+    """The stacked learners of K runs; :meth:`slot` is what run k asks for its learners."""
+
+    def __init__(self, size: int, streams: SeedStreams | None = None):
+        if streams is None and size != 1:
+            raise ValueError("a group of several seeds needs their streams")
+        self.size, self.streams = size, streams
+        self.stacks: list[SAC] = []
+
+    def slot(self, k: int) -> SeedSlot:
+        return SeedSlot(self, k)
+
+    def learner(self, n: int, k: int, obs_dim: int, act_dim: int, config: SACConfig,
+                device: torch.device) -> SeedMember:
+        """Seed ``k``'s member of the n-th stacked learner, its networks drawn now from the
+        global RNG (seed k's stream inside ``streams.active(k)``)."""
+        if n == len(self.stacks):
+            generators = None if self.streams is None else self.streams.generators
+            self.stacks.append(SAC(obs_dim, act_dim, config, device=device, seeds=self.size,
+                                   generators=generators, init=False))
+        stack = self.stacks[n]
+        if stack.config != config:
+            from rc_offline.errors import RcOfflineError
+
+            raise RcOfflineError("the seeds of one process must share their learner "
+                                 "settings; run them with --seeds-per-process 1")
+        stack.init_seed(k)
+        return SeedMember(stack, k)
+
+
+class SeedSlot:
+    """Run k's place in a :class:`SeedGroup`: its learners in the order it asks for them."""
+
+    def __init__(self, group: SeedGroup, k: int):
+        self.group, self.k, self.count = group, k, 0
+
+    def learner(self, obs_dim: int, act_dim: int, config: SACConfig,
+                device: torch.device) -> SeedMember:
+        member = self.group.learner(self.count, self.k, obs_dim, act_dim, config, device)
+        self.count += 1
+        return member
+
+
+def alone() -> SeedSlot:
+    """The slot of a run with no other seeds (the global RNG is its stream)."""
+    return SeedGroup(1).slot(0)
+
+
+def lockstep(steps: Sequence[StepRequests], streams: SeedStreams | None) -> list[Any]:
+    """Drive K step generators together: every request of one round goes to the same
+    stacked learner (seed k asks for member k) and is answered by one stacked update. Each
+    seed's own code runs inside its stream. Returns each generator's return value."""
+    requests: list[tuple[SeedMember, Batch] | None] = [None] * len(steps)
+    results: list[Any] = [None] * len(steps)
+
+    def advance(k: int, reply: dict[str, Tensor] | None) -> None:
+        with active(streams, k):
+            try:
+                requests[k] = steps[k].send(reply)
+            except StopIteration as stop:
+                requests[k], results[k] = None, stop.value
+
+    for k in range(len(steps)):
+        advance(k, None)
+    while any(r is not None for r in requests):
+        if any(r is None for r in requests):
+            raise RuntimeError("seeds of one group fell out of step (one finished its "
+                               "update while another asked for a learner)")
+        stack = requests[0][0].stack
+        if any(m.stack is not stack or m.k != k for k, (m, _) in enumerate(requests)):
+            raise RuntimeError("seeds of one group asked for different learners")
+        metrics = stack.update(stack_batches([b for _, b in requests]))
+        for k in range(len(steps)):
+            advance(k, {name: value[k] for name, value in metrics.items()})
+    return results

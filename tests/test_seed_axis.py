@@ -1,0 +1,345 @@
+"""The seed axis (issue 15): K seeds' learners stacked in one process, each seed's results as
+if it ran alone. Real learners, real MuJoCo worlds and real LeRobot datasets, tiny sizes."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from rc_offline.agents.sac import SAC, SACConfig, stack_batches
+from rc_offline.cli import main
+from rc_offline.experiments import runner
+from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.single import (
+    TransferRun,
+    resume_transfers,
+    run_transfer,
+    run_transfer_seeds,
+)
+
+sys.path.insert(0, str(Path(__file__).parent / "data"))
+from make_sac_reference import reference_batch  # noqa: E402
+
+torch.set_num_threads(1)
+
+REFERENCE = Path(__file__).parent / "data" / "sac_reference.safetensors"
+CONFIGS = {"plain": SACConfig(hidden_sizes=(32, 32)),
+           "bc": SACConfig(hidden_sizes=(32, 32), bc_weight=2.5, awbc_beta=1.0)}
+TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2,
+            checkpoint_every=30, start_updates=10, classifier_warmup=10)
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_one_seed_is_bit_identical_to_the_single_seed_learner(name):
+    """The stacked learner at K = 1 against states recorded by the learner before the seed
+    axis (tests/data/make_sac_reference.py at commit 40a42ac)."""
+    ref = load_file(str(REFERENCE))
+    torch.manual_seed(7)
+    agent = SAC(10, 2, CONFIGS[name])
+    gen = torch.Generator().manual_seed(1)
+    losses = []
+    for _ in range(5):
+        m = agent.update(reference_batch(gen))
+        losses.append(torch.stack([m["critic_loss"], m["actor_loss"], m["alpha_loss"]]))
+    assert torch.equal(torch.stack(losses), ref[f"{name}.losses"])
+    state = agent.state_dict()
+    expected = {k[len(name) + 1:]: v for k, v in ref.items() if k.startswith(f"{name}.")}
+    assert set(state) == set(expected) - {"losses", "rng_after"}
+    for key, value in state.items():
+        assert torch.equal(value, expected[key]), key
+    assert torch.equal(torch.randn(4), expected["rng_after"])  # the same global draws
+
+
+def stacked_and_alone(config: SACConfig, seeds: int, updates: int):
+    """A K-seed stack and K single-seed learners, each seed initialised from its own seed
+    and updated on its own batches."""
+    stack = SAC(10, 2, config, seeds=seeds, init=False,
+                generators=[torch.Generator().manual_seed(100 + k) for k in range(seeds)])
+    alone = []
+    for k in range(seeds):
+        torch.manual_seed(k)
+        stack.init_seed(k)
+        torch.manual_seed(k)
+        alone.append(SAC(10, 2, config, generators=[torch.Generator().manual_seed(100 + k)]))
+    data = [torch.Generator().manual_seed(50 + k) for k in range(seeds)]
+    for _ in range(updates):
+        batches = [reference_batch(g) for g in data]
+        stacked = stack.update(stack_batches(batches))
+        single = [a.update(b) for a, b in zip(alone, batches, strict=True)]
+    return stack, alone, stacked, single
+
+
+@pytest.mark.parametrize("config", [SACConfig(hidden_sizes=(32, 32)),
+                                    SACConfig(hidden_sizes=(32, 32), bc_weight=2.5,
+                                              awbc_beta=1.0, grad_clip_norm=0.5)])
+def test_stacked_seeds_follow_the_trajectory_of_each_seed_alone(config):
+    stack, alone, stacked, single = stacked_and_alone(config, seeds=3, updates=8)
+    for k, agent in enumerate(alone):
+        mine, theirs = stack.state_dict(k), agent.state_dict()
+        for key in theirs:  # batched kernels may round differently: fp32 round-off only
+            assert torch.allclose(mine[key].float(), theirs[key].float(), atol=1e-5), key
+        for key, value in single[k].items():
+            assert float(stacked[key][k]) == pytest.approx(float(value), rel=1e-5, abs=1e-6)
+        obs = torch.randn(5, 10).numpy()
+        assert torch.allclose(torch.as_tensor(stack.act(obs, True, seed=k)),
+                              torch.as_tensor(agent.act(obs, True)), atol=1e-5)
+
+
+def test_seeds_stay_independent():
+    """What seed 1 learns from never reaches seed 0, whatever its scale."""
+    config = SACConfig(hidden_sizes=(16,), grad_clip_norm=1.0)
+    calm = reference_batch(torch.Generator().manual_seed(0))
+    wild = calm._replace(reward=calm.reward * 1e6)
+    states = []
+    for second in (calm, wild):
+        torch.manual_seed(0)
+        stack = SAC(10, 2, config, seeds=2,
+                    generators=[torch.Generator().manual_seed(k) for k in range(2)])
+        for _ in range(3):
+            stack.update(stack_batches([calm, second]))
+        states.append((stack.state_dict(0), stack.state_dict(1)))
+    (calm0, calm1), (wild0, wild1) = states
+    for key in calm0:
+        assert torch.equal(calm0[key], wild0[key]), key
+    assert not torch.equal(calm1["critic.net.weights.0"], wild1["critic.net.weights.0"])
+
+
+def test_gradient_clipping_is_per_seed():
+    from rc_offline.optim import clip_grad_norm_
+
+    small, large = torch.full((1, 3, 4), 0.01), torch.full((1, 3, 4), 100.0)
+    grads = [torch.cat([small, large]), torch.cat([small[:, 0], large[:, 0]])]
+    clip_grad_norm_(grads, 1.0, groups=2)
+    norms = torch.stack([g.reshape(2, -1).norm(dim=1) for g in grads]).norm(dim=0)
+    assert norms[1] == pytest.approx(1.0, rel=1e-4)  # the large seed clipped to the norm
+    assert torch.equal(grads[0][0], small[0]) and torch.equal(grads[1][0], small[0, 0])
+
+
+def test_a_seed_checkpoint_is_a_single_seed_checkpoint():
+    stack, _, _, _ = stacked_and_alone(SACConfig(hidden_sizes=(32, 32)), seeds=2, updates=3)
+    single = SAC(10, 2, SACConfig(hidden_sizes=(32, 32)))
+    single.load_state_dict(stack.state_dict(1))
+    obs = torch.randn(4, 10).numpy()
+    assert (single.act(obs, True) == stack.act(obs, True, seed=1)).all()
+    assert single.state_dict().keys() == stack.state_dict(1).keys()
+    # and back into another seed of a stack
+    other = SAC(10, 2, SACConfig(hidden_sizes=(32, 32)), seeds=3)
+    other.load_state_dict(single.state_dict(), seed=2)
+    assert (other.act(obs, True, seed=2) == single.act(obs, True)).all()
+    assert not (other.act(obs, True, seed=0) == single.act(obs, True)).all()
+
+
+def test_a_stacked_learner_refuses_one_seed_updates():
+    from rc_offline.transfer.seeds import SeedMember
+
+    stack = SAC(10, 2, SACConfig(hidden_sizes=(8,)), seeds=2)
+    batch = reference_batch(torch.Generator().manual_seed(0))
+    with pytest.raises(ValueError, match="single-seed batch"):
+        stack.update(batch)
+    with pytest.raises(RuntimeError, match="lockstep"):
+        SeedMember(stack, 0).update(batch)
+
+
+# -- run loops ------------------------------------------------------------------------------
+def eval_returns(path: Path) -> list[float]:
+    return list(pd.read_csv(path / "metrics.csv")["eval_return"])
+
+
+def assert_close(a, b, tolerance: float, where: str = "summary") -> None:
+    """Equal structure and values, numbers within ``tolerance`` (scores: x100 of returns)."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_close(a[key], b[key], tolerance, f"{where}.{key}")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, abs=100 * tolerance), where
+    else:
+        assert a == b, where
+
+
+def assert_same_runs(together: Path, alone: Path, tolerance: float) -> None:
+    a, b = pd.read_csv(together / "metrics.csv"), pd.read_csv(alone / "metrics.csv")
+    assert list(a.columns) == list(b.columns)
+    assert list(a["target_steps"]) == list(b["target_steps"])  # each seed's exact budget
+    assert eval_returns(together) == pytest.approx(eval_returns(alone), abs=tolerance)
+    sa, sb = (json.loads((p / "summary.json").read_text()) for p in (together, alone))
+    sa.pop("wall_s"), sb.pop("wall_s")
+    assert_close(sa, sb, tolerance)
+    assert sorted(p.name for p in together.iterdir()) == sorted(p.name for p in alone.iterdir())
+
+
+@pytest.mark.parametrize("variant", [
+    dict(robot="arm2", task="manhattan"),  # both compensations, classifiers, relabelling
+    dict(robot="arm2", task="manhattan", baseline="target"),
+    dict(robot="arm2", task="euclid", explore_theta=1.0, target_reward_model=True),
+])
+def test_seeds_run_together_as_they_run_alone(tmp_path, make_dataset, variant):
+    """Statistical equivalence, here exact up to the stacked matmuls' round-off: 60 updates
+    keep the seeds' trajectories within 1e-3 of each seed run alone (measured: 0 to 1e-6)."""
+    source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], **variant, **TINY)
+    results = run_transfer_seeds(config, [0, 3], [tmp_path / "g0", tmp_path / "g3"],
+                                 progress=False, video=False)
+    assert [p for p, _ in results] == [tmp_path / "g0", tmp_path / "g3"]
+    for seed in (0, 3):
+        run_transfer(config, seed, tmp_path / f"a{seed}", progress=False, video=False)
+        assert_same_runs(tmp_path / f"g{seed}", tmp_path / f"a{seed}", tolerance=1e-3)
+    # the two seeds of the group are different runs, not copies
+    assert eval_returns(tmp_path / "g0") != eval_returns(tmp_path / "g3")
+
+
+@pytest.mark.parametrize("fixture_config", ["cotrain", "multi"])
+def test_algorithms_2_and_3_run_together(tmp_path, datasets, fixture_config):
+    base = dict(source=list(datasets), budget=40, updates=40, batch_size=32, start_updates=0,
+                eval_every=20, eval_episodes=2, checkpoint_every=20, classifier_warmup=10)
+    target = {"cotrain": dict(robot="arm2", task="manhattan", source=datasets[:1]),
+              "multi": dict(robot="arm1", task="manhattan")}[fixture_config]
+    config = TransferConfig.from_dict({**base, "algorithm": fixture_config, **target})
+    run_transfer_seeds(config, [0, 1], [tmp_path / "g0", tmp_path / "g1"], progress=False,
+                       video=False)
+    for seed in (0, 1):
+        run_transfer(config, seed, tmp_path / f"a{seed}", progress=False, video=False)
+        assert_same_runs(tmp_path / f"g{seed}", tmp_path / f"a{seed}", tolerance=1e-3)
+
+
+def test_interrupted_group_resumes_exactly(tmp_path, make_dataset):
+    source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
+    config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan", **TINY)
+    outs = [tmp_path / "s0", tmp_path / "s1"]
+    run_transfer_seeds(config, [0, 1], outs, progress=False, video=False)
+    step = TransferRun.step_requests
+
+    def crash(self):
+        if self.updates == 40:
+            raise KeyboardInterrupt
+        return (yield from step(self))
+
+    TransferRun.step_requests = crash
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_transfer_seeds(config, [0, 1], [tmp_path / "r0", tmp_path / "r1"],
+                               progress=False, video=False)
+    finally:
+        TransferRun.step_requests = step
+    partials = [tmp_path / "r0.partial", tmp_path / "r1.partial"]
+    assert all((p / "checkpoint.safetensors").exists() for p in partials)
+    resumed = resume_transfers(partials, progress=False, video=False)
+    assert [p for p, _ in resumed] == [tmp_path / "r0", tmp_path / "r1"]
+    for straight, again in zip(outs, (tmp_path / "r0", tmp_path / "r1"), strict=True):
+        drop = ["updates_per_s", "wall_s"]
+        a = pd.read_csv(straight / "metrics.csv").drop(columns=drop)
+        b = pd.read_csv(again / "metrics.csv").drop(columns=drop)
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_resume_refuses_runs_of_different_settings(tmp_path, make_dataset, cli):
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    for name, budget in (("a", 40), ("b", 30)):
+        config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan",
+                                **{**TINY, "budget": budget})
+        out, _ = run_transfer(config, 0, tmp_path / name, progress=False, video=False)
+        out.rename(tmp_path / f"{name}.partial")
+        (tmp_path / f"{name}.partial" / "summary.json").unlink()
+    cli(["transfer", "--resume", tmp_path / "a.partial", tmp_path / "b.partial"],
+        "must share their settings")
+
+
+def test_transfer_cli_seeds_write_one_directory_per_seed(tmp_path, make_dataset, capsys):
+    source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
+    flags = [f"--{k.replace('_', '-')}={v}" for k, v in TINY.items()]
+    assert main(["transfer", "--source", str(source), "--robot", "arm2", "--task", "euclid",
+                 *flags, "--seeds", "1-2", "--out", str(tmp_path / "runs"), "--quiet",
+                 "--no-video"]) == 0
+    out = capsys.readouterr().out
+    for seed in (1, 2):
+        run = tmp_path / "runs" / f"seed{seed}"
+        assert f"run: {run}" in out
+        assert json.loads((run / "summary.json").read_text())["seed"] == seed
+        assert (run / "checkpoint.safetensors").exists()
+
+
+@pytest.mark.parametrize("text", ["", "a-b", "3-1", "0,0", "-1"])
+def test_transfer_cli_bad_seeds_are_one_line(text, cli):
+    cli(["transfer", "--seeds", text], "--seeds")
+
+
+# -- the runner ------------------------------------------------------------------------------
+def tiny_recipe(tmp_path: Path, seeds: int = 3):
+    import yaml
+
+    from rc_offline.experiments.recipes import load_recipe
+
+    data = {"id": "tiny", "title": "tiny", "description": "seed axis", "algorithm": "single",
+            "targets": [{"robot": "arm1", "task": "euclid"}], "budgets": {"low_r": 20},
+            "config": {"updates": 20, "eval_every": 10, "eval_episodes": 2, "batch_size": 32},
+            "seeds": seeds,
+            "variants": {"target": {"baseline": "target", "budget": "low_r"},
+                         "more": {"baseline": "target", "budget": 30}}}
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return load_recipe(path, datasets_dir=tmp_path / "datasets")
+
+
+def planned(loaded, tmp_path):
+    jobs, _ = runner.plan(loaded.expand(tmp_path / "runs"), log=lambda _: None)
+    return jobs
+
+
+def test_runner_groups_the_seeds_of_a_variant(tmp_path):
+    loaded = tiny_recipe(tmp_path, seeds=5)
+    jobs = planned(loaded, tmp_path)
+    try:
+        sizes = {n: [len(g.jobs) for g in runner.group_jobs(jobs, None, n)] for n in (1, 2, 4)}
+        assert sizes == {1: [5, 5], 2: [5, 5], 4: [3, 2, 3, 2]}
+        assert [len(g.jobs) for g in runner.group_jobs(jobs, 1, 2)] == [1] * 10
+        (group, _) = runner.group_jobs(jobs, None, 2)
+        assert {j.spec.variant for j in group.jobs} == {"target"}
+        argv = runner.command(group)
+        seeds = argv[argv.index("--seeds") + 1]
+        assert seeds == "0,1,2,3,4" and "--seed" not in argv
+        assert argv[argv.index("--out") + 1] == str(tmp_path / "runs" / "tiny" / "target")
+        assert group.log_path.name == "seeds_0_1_2_3_4.log"
+        single = runner.group_jobs(jobs, 1, 2)[0]
+        assert runner.command(single) == runner.command(single.jobs[0])  # as before
+    finally:
+        for job in jobs:
+            runner.release_lock(job.spec.out_dir)
+
+
+def test_run_puts_a_variants_seeds_in_one_process(tmp_path, monkeypatch):
+    loaded = tiny_recipe(tmp_path, seeds=2)
+    launched = []
+    real = runner._launch
+    monkeypatch.setattr(runner, "_launch", lambda g: (launched.append(
+        [j.spec.seed for j in g.jobs]), real(g)))
+    result = runner.run_recipe(loaded, tmp_path / "runs", jobs=1, variants=["target"],
+                               log=lambda _: None)
+    assert launched == [[0, 1]] and len(result.results) == 2
+    assert all(r.ok for r in result.results), [r.error for r in result.results]
+    folder = tmp_path / "runs" / "tiny" / "target"
+    for seed in (0, 1):
+        assert json.loads((folder / f"seed{seed}" / "summary.json").read_text())["seed"] == seed
+        assert (folder / f"seed{seed}.log").resolve() == (folder / "seeds_0_1.log").resolve()
+    # one process per run gives the same runs
+    again = runner.run_recipe(loaded, tmp_path / "alone", jobs=1, variants=["target"],
+                              seeds_per_process=1, log=lambda _: None)
+    assert launched[1:] == [[0], [1]] and all(r.ok for r in again.results)
+    for seed in (0, 1):
+        assert_same_runs(folder / f"seed{seed}",
+                         tmp_path / "alone" / "tiny" / "target" / f"seed{seed}", 1e-3)
+
+
+def test_run_refuses_bad_seeds_per_process(tmp_path):
+    from rc_offline.errors import RcOfflineError
+
+    loaded = tiny_recipe(tmp_path)
+    with pytest.raises(RcOfflineError, match="--seeds-per-process must be >= 1"):
+        runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=0)
+    with pytest.raises(RcOfflineError, match="local backend"):
+        runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=2, backend="ray")
