@@ -18,6 +18,13 @@ update); both learners in this script run at ~0 (figures in docs/BENCHMARKS.md).
 
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
+
+``--seeds 1 2 5 10`` adds the seed axis (issue 15): a learner holding K seeds as stacked
+parameters, each seed sampling its own batch, timed in the same rounds. Its rows give the
+per-seed updates/s (K x the stacked updates/s), the ratio to SB3 in the same round and the
+share of the fp32 FLOP limit: a matmul microbenchmark (256x256 by 256x256, the layer size)
+run in the same process gives the core's GFLOP/s, and :func:`update_flops` the FLOPs of one
+seed's update (counted from the layer sizes: 0.57 GFLOP here).
 """
 
 from __future__ import annotations
@@ -72,9 +79,11 @@ def make_sb3(data: dict[str, np.ndarray], device: str):
     return model
 
 
-def make_ours(data: dict[str, np.ndarray], device: str, bf16: bool = False):
+def make_ours(data: dict[str, np.ndarray], device: str, bf16: bool = False, seeds: int = 1):
+    generators = [torch.Generator(device=device).manual_seed(k) for k in range(seeds)]
     agent = SAC(OBS_DIM, ACT_DIM, SACConfig(hidden_sizes=(256, 256), batch_size=BATCH,
-                                            bf16_matmul=bf16), device=device)
+                                            bf16_matmul=bf16), device=device, seeds=seeds,
+                generators=generators if seeds > 1 else None)
     buf = {k: torch.as_tensor(v, device=device) for k, v in data.items()}
     return agent, buf
 
@@ -82,10 +91,40 @@ def make_ours(data: dict[str, np.ndarray], device: str, bf16: bool = False):
 def run_ours(agent: SAC, buf: dict[str, torch.Tensor], steps: int) -> None:
     metrics = {}
     for _ in range(steps):
-        idx = torch.randint(BUFFER, (BATCH,), device=agent.device)
+        if agent.seeds == 1:
+            idx = torch.randint(BUFFER, (BATCH,), device=agent.device)
+        else:  # every seed its own batch: (K, B) indices
+            idx = torch.randint(BUFFER, (agent.seeds, BATCH), device=agent.device)
         metrics = agent.update(Batch(buf["obs"][idx], buf["action"][idx], buf["reward"][idx],
                                      buf["next_obs"][idx], buf["done"][idx]))
-    metrics_to_floats(metrics)  # a logger reads the metrics once per block: one sync
+    metrics_to_floats({k: v.sum() for k, v in metrics.items()})  # one sync per block
+
+
+def update_flops(obs: int = OBS_DIM, act: int = ACT_DIM, hidden: tuple[int, int] = (256, 256),
+                 batch: int = BATCH) -> float:
+    """Matmul FLOPs of one seed's SAC update: actor forward F_a (next obs: target; obs:
+    actor loss, with its backward 2 F_a), twin-critic forward F_c (target critics, critics
+    with backward 2 F_c, and the actor's pass through the critics with the input gradient
+    only, F_c): 4 F_a + 6 F_c, each matmul 2 m n k."""
+    def forward(sizes: list[int], heads: int) -> float:
+        return heads * sum(2.0 * batch * a * b for a, b in zip(sizes[:-1], sizes[1:],
+                                                                  strict=True))
+
+    f_actor = forward([obs, *hidden, 2 * act], 1)
+    f_critic = forward([obs + act, *hidden, 1], 2)
+    return 4 * f_actor + 6 * f_critic
+
+
+def matmul_gflops(device: str, n: int = 256, reps: int = 500) -> float:
+    """The core's fp32 matmul rate at the layer size (n x n by n x n), best of 3."""
+    a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
+    for _ in range(20):
+        a @ b
+    best = 0.0
+    for _ in range(3):
+        t = timed(lambda: [a @ b for _ in range(reps)], [])
+        best = max(best, reps * 2.0 * n ** 3 / t / 1e9)
+    return best
 
 
 def timed(fn, faults: list[int]) -> float:
@@ -109,6 +148,8 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true", help="also time ours with bf16 matmuls")
     parser.add_argument("--busy", action="store_true",
                         help="keep one other process busy on the CPU while measuring")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[],
+                        help="also time K stacked seeds (the seed axis), e.g. 1 2 5 10")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -116,10 +157,13 @@ def main() -> None:
     sb3 = make_sb3(data, args.device)
     agent, buf = make_ours(data, args.device)
     agent_bf16 = make_ours(data, args.device, bf16=True)[0] if args.bf16 else None
+    args.stacks = {k: make_ours(data, args.device, seeds=k)[0] for k in args.seeds}
     sb3.train(gradient_steps=20, batch_size=BATCH)  # warm-up (allocator, kernels)
     run_ours(agent, buf, 20)
     if agent_bf16 is not None:
         run_ours(agent_bf16, buf, 20)
+    for stack in args.stacks.values():
+        run_ours(stack, buf, 5)
 
     neighbour = (subprocess.Popen([sys.executable, "-c", "while True: pass"])
                  if args.busy else None)
@@ -134,6 +178,7 @@ def main() -> None:
 def measure(args, sb3, agent, agent_bf16, buf):
     """Alternating rounds; returns per-round rates, ratios and page faults."""
     ours_rates, sb3_rates, bf16_rates, ratios, bf16_ratios = [], [], [], [], []
+    args.seed_rates, args.seed_ratios, args.gflops = {}, {}, []
     faults: dict[str, list[int]] = {"sb3": [], "ours": [], "bf16": []}
     for r in range(args.rounds):
         t_sb3 = timed(lambda: sb3.train(gradient_steps=args.steps, batch_size=BATCH),
@@ -149,6 +194,14 @@ def measure(args, sb3, agent, agent_bf16, buf):
             bf16_rates.append(args.steps / t_bf16)
             bf16_ratios.append(t_sb3 / t_bf16)
             line += f"  ours-bf16 {bf16_rates[-1]:.1f}/s  ratio {bf16_ratios[-1]:.2f}"
+        for k, stack in args.stacks.items():
+            steps = max(10, args.steps // k)  # about the same seed-updates per row
+            t_k = timed(lambda stack=stack, steps=steps: run_ours(stack, buf, steps), [])
+            args.seed_rates.setdefault(k, []).append(k * steps / t_k)  # per-seed updates/s
+            args.seed_ratios.setdefault(k, []).append(args.seed_rates[k][-1] / sb3_rates[-1])
+            line += f"  K={k} {args.seed_rates[k][-1]:.1f}/s"
+        args.gflops.append(matmul_gflops(args.device))
+        line += f"  matmul {args.gflops[-1]:.0f} GFLOP/s"
         print(line, file=sys.stderr)
     return sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults
 
@@ -176,9 +229,27 @@ def report(args, sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults)
         print(f"median ratio rc-offline (bf16_matmul) / SB3: "
               f"**{statistics.median(bf16_ratios):.2f}x** "
               f"(per-round: {', '.join(f'{x:.2f}' for x in bf16_ratios)})")
+    if args.seeds:
+        report_seed_axis(args)
     print(f"\ntorch {torch.__version__}, python {platform.python_version()}, "
           f"{platform.processor() or platform.machine()}")
     print(f"command: `{cmd.strip()}`")
+
+
+def report_seed_axis(args) -> None:
+    gflops = statistics.median(args.gflops)
+    flops = update_flops()
+    limit = gflops * 1e9 / flops
+    print(f"\nSeed axis: K seeds stacked in one learner. Matmul {gflops:.0f} GFLOP/s (256x256 "
+          f"fp32, median of rounds), {flops / 1e9:.3f} GFLOP per seed's update, so the "
+          f"limit is {limit:.0f} updates/s per seed-equivalent.\n")
+    print("| K | per-seed updates/s (median) | stacked updates/s | x SB3 (same round) | "
+          "share of FLOP limit |")
+    print("|---:|---:|---:|---:|---:|")
+    for k, rates in args.seed_rates.items():
+        rate = statistics.median(rates)
+        print(f"| {k} | {rate:.1f} | {rate / k:.1f} | "
+              f"{statistics.median(args.seed_ratios[k]):.2f}x | {rate / limit:.0%} |")
 
 
 if __name__ == "__main__":

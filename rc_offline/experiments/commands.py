@@ -36,6 +36,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="local backend: seeds of one variant per process, their updates "
                    "stacked into one batched update (default: enough to keep --jobs "
                    "processes busy, e.g. all 5 with --jobs 1; 1: a process per run)")
+    r.add_argument("--threads", type=int, default=None,
+                   help="local backend: torch threads per process (default: a process of "
+                   "several seeds gets its share of the cores, a single run 1)")
     r.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None,
                    help="override every run's device (default: the recipe's)")
     r.add_argument("--gpus-per-run", type=float, default=0.25,
@@ -89,7 +92,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                         updates=args.updates, datasets_dir=args.datasets_dir,
                         variants=args.variants, backend=args.backend, address=args.address,
                         device=args.device, gpus_per_run=args.gpus_per_run,
-                        seeds_per_process=args.seeds_per_process)
+                        seeds_per_process=args.seeds_per_process, threads=args.threads)
     if result.results:
         print(results_table(result.results))
     done = len(result.results) - len(result.failed)

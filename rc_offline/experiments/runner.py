@@ -302,7 +302,7 @@ def group_args(group: JobGroup) -> list[str]:
     folder, or ``--resume`` of every partial run."""
     if len(group.jobs) == 1 and group.threads == 1:
         return transfer_args(group.jobs[0])
-    if group.jobs[0].mode == "resume":
+    if group.jobs[0].mode == "resume":  # threads: as each run was started
         return ["transfer", "--resume",
                 *[str(partial_path(j.spec.out_dir)) for j in group.jobs], "--quiet"]
     first = group.jobs[0].spec
@@ -313,12 +313,14 @@ def group_args(group: JobGroup) -> list[str]:
     return ["transfer", *flags, "--seeds", seeds, "--out", str(first.out_dir.parent), "--quiet"]
 
 
-def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int) -> list[JobGroup]:
+def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int,
+               threads: int | None = None) -> list[JobGroup]:
     """Put the runs of one variant (same mode, same config) into processes of
     ``seeds_per_process`` seeds. None: as many as keep ``jobs`` processes busy (all seeds of
     a variant when there are at least ``jobs`` variants). Each process gets its share of the
     cores as threads: a stacked update is large enough to use a second thread (measured in
-    docs/BENCHMARKS.md), a single run's is not (one thread, as before)."""
+    docs/BENCHMARKS.md), a single run's is not (one thread, as before). ``threads`` sets
+    the threads of every process instead."""
     buckets: dict[tuple, list[Job]] = {}
     for job in todo:
         key = (str(job.spec.out_dir.parent), job.mode)
@@ -333,9 +335,9 @@ def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int) -> lis
             size = -(-len(bucket) // processes)
         for i in range(0, len(bucket), size):
             groups.append(JobGroup(bucket[i:i + size]))
-    threads = max(1, (os.cpu_count() or 1) // max(1, min(jobs, len(groups))))
+    share = max(1, (os.cpu_count() or 1) // max(1, min(jobs, len(groups))))
     for group in groups:
-        group.threads = threads if len(group.jobs) > 1 else 1
+        group.threads = threads or (share if len(group.jobs) > 1 else 1)
     return groups
 
 
@@ -466,8 +468,8 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                datasets_dir: str | Path = "datasets", log: Log = _stderr,
                variants: list[str] | None = None, backend: str = "local",
                address: str | None = None, device: str | None = None,
-               gpus_per_run: float = 0.25,
-               seeds_per_process: int | None = None) -> RecipeResult:
+               gpus_per_run: float = 0.25, seeds_per_process: int | None = None,
+               threads: int | None = None) -> RecipeResult:
     """Run (or resume) every variant x seed of ``loaded``; returns what happened.
 
     ``backend="local"``: ``jobs`` processes at a time (default 1). ``backend="ray"``: one Ray
@@ -476,11 +478,14 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
     recipe's; a ``cuda`` run reserves ``gpus_per_run`` of a GPU on Ray.
     ``seeds_per_process`` (local backend): seeds of a variant per process, stepped together
     (None: enough to keep ``jobs`` processes busy; 1: a process per run). The Ray backend
-    runs one seed per task."""
+    runs one seed per task. ``threads``: torch threads per process (default: its share of
+    the cores when it holds several seeds, else 1)."""
     if backend not in BACKENDS:
         raise RcOfflineError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if jobs is not None and jobs < 1:
         raise RcOfflineError(f"--jobs must be >= 1, got {jobs}")
+    if threads is not None and threads < 1:
+        raise RcOfflineError(f"--threads must be >= 1, got {threads}")
     if seeds_per_process is not None and seeds_per_process < 1:
         raise RcOfflineError(f"--seeds-per-process must be >= 1, got {seeds_per_process}")
     if backend == "ray" and (seeds_per_process or 1) > 1:
@@ -511,7 +516,7 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
             jobs = jobs or 1
             log(f"{loaded.id}: {_plan_line(specs, counts)}; {min(jobs, max(len(todo), 1))} at "
                 "a time")
-            results = _execute(todo, jobs, log, seeds_per_process)
+            results = _execute(todo, jobs, log, seeds_per_process, threads)
     finally:
         for job in todo:
             release_lock(job.spec.out_dir)
@@ -523,9 +528,9 @@ def _plan_line(specs: list[RunSpec], counts: dict[str, int]) -> str:
             f"{counts['resume']} to resume, {counts['start']} to start")
 
 
-def _execute(todo: list[Job], jobs: int, log: Log,
-             seeds_per_process: int | None = None) -> list[RunResult]:
-    groups = group_jobs(todo, seeds_per_process, jobs)
+def _execute(todo: list[Job], jobs: int, log: Log, seeds_per_process: int | None = None,
+             threads: int | None = None) -> list[RunResult]:
+    groups = group_jobs(todo, seeds_per_process, jobs, threads)
     pending, running, results = deque(groups), [], []
     # a process finishing k runs at once: ETA slots are runs, jobs processes of k each
     per_process = max((len(g.jobs) for g in groups), default=1)

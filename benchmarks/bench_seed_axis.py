@@ -1,0 +1,77 @@
+"""End to end, the seed axis (issue 15): ``rc-offline run`` of one variant's seeds in one
+process against one process per seed, one after the other, side by side in one invocation.
+
+Each setting runs the same recipe variant and seeds into its own fresh runs folder with
+``--jobs 1``: ``alone`` is ``--seeds-per-process 1`` (today's rule: a process per run, one
+torch thread), ``alone-2t`` the same with two threads per process, ``together`` puts all
+seeds in one process with its default threads (the process's share of the cores: 2 here),
+``together-1t`` the same with ``--threads 1``. Reported: wall
+time of each ``rc-offline run`` (dataset already on disk), the speed-up over ``alone``, and
+each setting's mean final score (the seeds' trajectories agree up to fp32 round-off, so the
+scores should agree closely).
+
+    .venv/bin/python benchmarks/bench_seed_axis.py [--recipe v5a] [--variant v5a_low_r_algo]
+        [--seeds 4] [--updates 2000] [--settings alone together together-1t]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SETTINGS = {"alone": ["--seeds-per-process", "1"],
+            "alone-2t": ["--seeds-per-process", "1", "--threads", "2"],
+            "together": [], "together-1t": ["--threads", "1"]}
+
+
+def run(setting: str, args, runs: Path) -> tuple[float, list[float]]:
+    cmd = [sys.executable, "-m", "rc_offline.cli", "run", args.recipe, "--seeds",
+           str(args.seeds), "--updates", str(args.updates), "--variants", args.variant,
+           "--jobs", "1", "--runs-dir", str(runs), *SETTINGS[setting]]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    start = time.perf_counter()
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    if done.returncode:
+        sys.exit(f"{setting}: rc-offline run failed:\n{done.stderr[-2000:]}")
+    summaries = sorted((runs / args.recipe).glob(f"{args.variant}/seed*/summary.json"))
+    return wall, [json.loads(p.read_text())["final_score"] for p in summaries]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recipe", default="v5a")
+    parser.add_argument("--variant", default="v5a_low_r_algo")
+    parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=SETTINGS)
+    args = parser.parse_args()
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for setting in args.settings:
+            results[setting] = run(setting, args, Path(tmp) / setting)
+            wall, scores = results[setting]
+            print(f"{setting}: {wall:.1f} s, scores {[round(s, 2) for s in scores]}",
+                  file=sys.stderr)
+    base = results.get("alone", (None,))[0]
+    print(f"\n`rc-offline run {args.recipe} --variants {args.variant} --seeds {args.seeds} "
+          f"--updates {args.updates} --jobs 1`, {os.cpu_count()} cores\n")
+    print("| setting | wall s | speed-up over alone | mean final score |")
+    print("|---|---:|---:|---:|")
+    for setting, (wall, scores) in results.items():
+        ratio = f"{base / wall:.2f}x" if base else "-"
+        print(f"| {setting} | {wall:.1f} | {ratio} | {sum(scores) / len(scores):.2f} |")
+    print(f"\npython {platform.python_version()}, {platform.processor() or platform.machine()}")
+    print(f"command: `python benchmarks/bench_seed_axis.py {' '.join(sys.argv[1:])}`")
+
+
+if __name__ == "__main__":
+    main()
