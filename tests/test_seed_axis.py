@@ -343,3 +343,25 @@ def test_run_refuses_bad_seeds_per_process(tmp_path):
         runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=0)
     with pytest.raises(RcOfflineError, match="local backend"):
         runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=2, backend="ray")
+
+
+def test_interrupted_group_resumes_as_a_group(tmp_path):
+    """A process of several seeds ran with two threads: the next `run` resumes its runs
+    together (threads are how a run ran, not what it computes)."""
+    loaded = tiny_recipe(tmp_path, seeds=2)
+    specs = [s for s in loaded.expand(tmp_path / "runs") if s.variant == "target"]
+    for spec in specs:  # as a killed two-thread group leaves them
+        config = TransferConfig.from_dict({**spec.config.resolved(), "threads": 2})
+        out, _ = run_transfer(config, spec.seed, spec.out_dir, progress=False, video=False)
+        out.rename(runner.partial_path(out))
+        (runner.partial_path(out) / "summary.json").unlink()
+    jobs, counts = runner.plan(specs, log=lambda _: None)
+    try:
+        assert counts["resume"] == 2
+        (group,) = runner.group_jobs(jobs, None, 1)
+        argv = runner.command(group)
+        assert argv[argv.index("--resume") + 1:][:2] == [
+            str(runner.partial_path(s.out_dir)) for s in specs]
+    finally:
+        for job in jobs:
+            runner.release_lock(job.spec.out_dir)

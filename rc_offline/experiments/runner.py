@@ -94,7 +94,13 @@ def _config_diff(run_dir: Path, config: TransferConfig, seed: int) -> list[str]:
     except (OSError, yaml.YAMLError):
         return ["config.yaml"]
     wanted = {"seed": seed, **config.resolved()}
-    return sorted(k for k in wanted if not _same_setting(k, stored.get(k), wanted[k]))
+    return sorted(k for k in wanted
+                  if k not in HOW_NOT_WHAT and not _same_setting(k, stored.get(k), wanted[k]))
+
+
+# how a run was executed, not what it computes: a run started with two threads in a process
+# of several seeds resumes (and counts as finished) for a recipe that says one
+HOW_NOT_WHAT = {"threads"}
 
 
 # settings whose default changed to a value meaning the same: (old default, new default)
