@@ -15,12 +15,17 @@ Pieces beyond textbook SAC, each off by default so plain SAC is recovered exactl
   the fingertip-goal offset the reward depends on; unscaled, the offset barely moves the
   first layer. Identity until set.
 
-Speed: the twin critics are one module with stacked weights (one batched matmul per layer
-for both heads), the actor's pass through the critic uses detached critic weights (no critic
-weight gradients are computed there), Adam is the fused kernel stepped with explicit
-gradients (:mod:`rc_offline.optim`), and ``update`` returns 0-dim
-tensors so a training loop never has to wait on the device each step (see
-:func:`metrics_to_floats`).
+The seed axis (issue 15): one :class:`SAC` holds K independent seeds. Every network keeps
+its K copies as stacked parameters — the actor as K members, the twin critics as 2K (seed k's
+heads are members 2k and 2k + 1) — so each layer is one ``baddbmm`` for all seeds; a (K, B,
+...) batch gives each seed its own samples, and each loss is the sum of the seeds' own
+losses, so seed k's gradients are exactly its own. K = 1 is the same code and bit-identical
+to the single-seed learner before the seed axis (``tests/test_seed_axis.py``).
+
+Speed: the actor's pass through the critic uses detached critic weights (no critic weight
+gradients are computed there), Adam is the fused kernel stepped with explicit gradients
+(:mod:`rc_offline.optim`), and ``update`` returns detached tensors so a training loop never
+has to wait on the device each step (see :func:`metrics_to_floats`).
 """
 
 from __future__ import annotations
@@ -225,6 +230,9 @@ class TanhGaussianActor(nn.Module):
             member = 0 if self.seeds == 1 else None
         if member is None:  # every seed, obs (K, B, obs_dim)
             out = self.net(self.scaler(obs))
+        elif torch.is_grad_enabled():  # one seed, differentiable: its stacked slices
+            sl = slice(member, member + 1)
+            out = self.net(self.scaler(obs.unsqueeze(0), sl), self.net.member_params(member))[0]
         else:  # one seed, obs (B, obs_dim): acting
             h = self.scaler(obs.unsqueeze(0), slice(member, member + 1))[0]
             layers = self._linear_layers(member)
