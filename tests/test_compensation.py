@@ -80,7 +80,9 @@ def test_delta_r_dynamics_is_the_four_term_log_odds_of_the_logits(arm_data):
     x_sa = torch.cat([obs[:, ROBOT_STATE], act], -1)
     x_sas = torch.cat([obs[:, ROBOT_STATE], act, nxt[:, ROBOT_STATE]], -1)
     with torch.no_grad():
-        ls_sa, ls_sas = F.log_softmax(clf.q_sa(x_sa), -1), F.log_softmax(clf.q_sas(x_sas), -1)
+        # the networks are stacked over seeds: [0] is the only one
+        ls_sa, ls_sas = (F.log_softmax(clf.q_sa(x_sa)[0], -1),
+                         F.log_softmax(clf.q_sas(x_sas)[0], -1))
     by_hand = (ls_sas[:, 1] - ls_sas[:, 0]) - (ls_sa[:, 1] - ls_sa[:, 0])
     assert delta.shape == (obs.shape[0],)
     assert torch.allclose(delta, by_hand, atol=1e-6, rtol=0)
@@ -128,7 +130,8 @@ def test_noise_only_during_training(arm_data):
     clf = DomainClassifiers(config=ClassifierConfig(noise_std=0.5))
     obs, act, nxt = (x[:64] for x in arm_data["arm1_a"])
     seen: list[torch.Tensor] = []
-    hook = clf.q_sa.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].clone()))
+    # the stacked network sees (seeds, B, features): [0] is the only seed's input
+    hook = clf.q_sa.register_forward_hook(lambda mod, inp, out: seen.append(inp[0][0].clone()))
     d1 = clf.delta_r_dynamics(obs, act, nxt)
     d2 = clf.delta_r_dynamics(obs, act, nxt)
     clean_sa, _ = clf.inputs(obs, act, nxt)

@@ -56,10 +56,10 @@ def test_cotrained_dynamics_mixes_both_directions():
     torch.testing.assert_close(dyn.delta_r_dynamics(obs, act, nxt), 0.3 * d_f + 0.7 * -d_r)
     torch.testing.assert_close(dyn.delta_r_reverse(obs, act, nxt), 0.3 * d_r + 0.7 * -d_f)
     # one update trains both, the reverse one with the domains swapped
-    before = rev.q_sa[0].weight.clone()
+    before = rev.q_sa.weights[0].clone()
     dyn.update(obs, act, nxt, obs + 1, act, nxt + 1)
     assert fwd.num_updates == rev.num_updates == 1
-    assert not torch.equal(before, rev.q_sa[0].weight) and "loss" in dyn.last_reverse
+    assert not torch.equal(before, rev.q_sa.weights[0]) and "loss" in dyn.last_reverse
 
 
 def test_pi_target_starts_as_pi_source_and_mixes_every_r_co(datasets, tmp_path):

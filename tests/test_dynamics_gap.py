@@ -310,8 +310,10 @@ def test_a_saturated_run_warns_once_and_says_so_in_its_summary(make_dataset, tmp
         shifted[6:8] += 5.0
         run.target_buffer.add(s.obs[i], s.action[i], 0.0, shifted, False)
     run.classifiers.observe_target(300)
-    for _ in range(300):
-        run._update_classifiers()
+    from rc_offline.transfer.seeds import lockstep
+
+    for _ in range(300):  # the classifiers' step asks for its update: answer it here
+        lockstep([run._update_classifiers()], None)
     first, second = run._dynamics_check(), run._dynamics_check()
     assert first["acc_sas_clean"] > 0.98 and abs(first["dyn_rank_corr"]) < 0.2
     err = capsys.readouterr().err

@@ -398,6 +398,14 @@ class SAC:
             return {k: v[0] for k, v in self._update(stack_batches([batch])).items()}
         return self._update(batch)
 
+    def update_seeds(self, batches: Sequence[Batch]) -> list[dict[str, Tensor]]:
+        """One update of every seed, ``batches[k]`` seed k's (B, ...) batch; each seed's
+        metrics (0-dim tensors)."""
+        if len(batches) != self.seeds:
+            raise ValueError(f"SAC.update_seeds: {len(batches)} batches for {self.seeds} seeds")
+        metrics = self._update(stack_batches(batches))
+        return [{name: value[k] for name, value in metrics.items()} for k in range(len(batches))]
+
     def _update(self, batch: Batch) -> dict[str, Tensor]:
         cfg = self.config
         obs, action, reward, next_obs, done = (batch.obs, batch.action, batch.reward,

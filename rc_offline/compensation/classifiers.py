@@ -15,6 +15,7 @@ softmax (a known bug in public DARC code that floors the loss at about 0.313).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from rc_offline.agents.sac import EnsembleMLP
 from rc_offline.config import spec
 from rc_offline.envs.tasks import ROBOT_STATE
 from rc_offline.optim import FusedAdam
@@ -57,112 +59,188 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers, nn.Linear(in_dim, out_dim))
 
 
+Transitions = tuple[Any, Any, Any]  # (obs, action, next_obs)
+
+
+def init_linear_stack(net: EnsembleMLP, k: int) -> None:
+    """Draw member ``k`` of a stacked MLP from the global RNG as ``nn.Linear`` layers would
+    be drawn one after the other (weight, then bias)."""
+    with torch.no_grad():
+        for w, b, (fan_in, fan_out) in zip(net.weights, net.biases, net.layer_shapes(),
+                                           strict=True):
+            linear_weight = torch.empty(fan_out, fan_in)  # nn.Linear's (out, in)
+            nn.init.kaiming_uniform_(linear_weight, a=math.sqrt(5))
+            w[k] = linear_weight.T
+            bound = 1.0 / math.sqrt(fan_in)
+            b[k].uniform_(-bound, bound)
+
+
 class DomainClassifiers:
-    """q_sa and q_sas, their training step and the dynamics reward correction."""
+    """q_sa and q_sas of K seeds (stacked, as SAC's networks), their training step and the
+    dynamics reward correction. Methods take ``seed`` (default 0, the only one for K = 1);
+    :meth:`member` is one seed's view with the single-seed interface. K = 1 is bit-identical
+    to the ``nn.Sequential`` classifiers before the seed axis."""
 
     def __init__(self, act_dim: int = 2, config: ClassifierConfig | None = None,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", seeds: int = 1,
+                 generators: list[torch.Generator] | None = None, init: bool = True):
         self.config = cfg = config or ClassifierConfig()
         self.device = torch.device(device)
+        self.seeds, self.generators = seeds, generators
         self.features = torch.as_tensor(list(cfg.state_features), dtype=torch.long,
                                         device=self.device)
         n = len(cfg.state_features)
         hidden = tuple(cfg.hidden_sizes)
-        self.q_sa = mlp(n + act_dim, hidden, 2).to(self.device)
-        self.q_sas = mlp(2 * n + act_dim, hidden, 2).to(self.device)
-        params = [*self.q_sa.parameters(), *self.q_sas.parameters()]
+        self.q_sa = EnsembleMLP(n + act_dim, hidden, 2, members=seeds).to(self.device)
+        self.q_sas = EnsembleMLP(2 * n + act_dim, hidden, 2, members=seeds).to(self.device)
+        # nn.Sequential's parameter order (weight, bias per layer; q_sa, then q_sas): the
+        # optimiser-moment indices checkpoints have always used
+        params = [p for net in (self.q_sa, self.q_sas)
+                  for pair in zip(net.weights, net.biases, strict=True) for p in pair]
         self.optim = FusedAdam(params, lr=cfg.lr)
-        self.num_target_transitions = 0  # how many distinct target transitions exist (callers)
+        # distinct target transitions each seed has (callers), and its warm-up
+        self.target_transitions = [0] * seeds
         self.num_updates = 0
         # input standardisation (set_input_stats): noise_std is then in units of each
         # feature's spread, which is what makes DARC's noise level comparable across robots
-        self.mean_sa = torch.zeros(n + act_dim, device=self.device)
-        self.std_sa = torch.ones(n + act_dim, device=self.device)
-        self.mean_sas = torch.zeros(2 * n + act_dim, device=self.device)
-        self.std_sas = torch.ones(2 * n + act_dim, device=self.device)
+        self.mean_sa = torch.zeros(seeds, 1, n + act_dim, device=self.device)
+        self.std_sa = torch.ones(seeds, 1, n + act_dim, device=self.device)
+        self.mean_sas = torch.zeros(seeds, 1, 2 * n + act_dim, device=self.device)
+        self.std_sas = torch.ones(seeds, 1, 2 * n + act_dim, device=self.device)
+        if init:
+            for k in range(seeds):
+                self.init_seed(k)
 
-    def set_input_stats(self, obs: Any, act: Any, next_obs: Any) -> None:
+    def init_seed(self, k: int) -> None:
+        """Draw seed ``k``'s networks from the global RNG (q_sa's layers, then q_sas')."""
+        init_linear_stack(self.q_sa, k)
+        init_linear_stack(self.q_sas, k)
+
+    def member(self, k: int) -> ClassifierMember:
+        return ClassifierMember(self, k)
+
+    def set_input_stats(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> None:
         """Standardise classifier inputs with the mean and std of these transitions."""
         for name in ("mean_sa", "mean_sas"):
-            getattr(self, name).zero_()
+            getattr(self, name)[seed].zero_()
         for name in ("std_sa", "std_sas"):
-            getattr(self, name).fill_(1.0)
-        x_sa, x_sas = self.inputs(obs, act, next_obs)
-        self.mean_sa, self.std_sa = x_sa.mean(0), x_sa.std(0).nan_to_num(1.0).clamp_min(1e-3)
-        self.mean_sas, self.std_sas = x_sas.mean(0), x_sas.std(0).nan_to_num(1.0).clamp_min(1e-3)
+            getattr(self, name)[seed].fill_(1.0)
+        x_sa, x_sas = self.inputs(obs, act, next_obs, seed)
+        self.mean_sa[seed, 0], self.mean_sas[seed, 0] = x_sa.mean(0), x_sas.mean(0)
+        self.std_sa[seed, 0] = x_sa.std(0).nan_to_num(1.0).clamp_min(1e-3)
+        self.std_sas[seed, 0] = x_sas.std(0).nan_to_num(1.0).clamp_min(1e-3)
 
     # ------------------------------------------------------------------ warm-up
-    def observe_target(self, n: int) -> None:
+    @property
+    def num_target_transitions(self) -> int:
+        return self.target_transitions[0]
+
+    @num_target_transitions.setter
+    def num_target_transitions(self, n: int) -> None:
+        self.target_transitions[0] = int(n)
+
+    def observe_target(self, n: int, seed: int = 0) -> None:
         """Record ``n`` new target transitions available to the classifiers."""
-        self.num_target_transitions += int(n)
+        self.target_transitions[seed] += int(n)
+
+    def is_warmed_up(self, seed: int = 0) -> bool:
+        """True once enough target transitions were seen for delta_r_dynamics to be used."""
+        return self.target_transitions[seed] >= self.config.min_target_transitions
 
     @property
     def warmed_up(self) -> bool:
-        """True once enough target transitions were seen for delta_r_dynamics to be used."""
-        return self.num_target_transitions >= self.config.min_target_transitions
+        return self.is_warmed_up(0)
 
     # ------------------------------------------------------------------ networks
     def _tensor(self, x: Any) -> Tensor:
         return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
                                dtype=torch.float32, device=self.device)
 
-    def inputs(self, obs: Any, act: Any, next_obs: Any) -> tuple[Tensor, Tensor]:
-        """Classifier inputs (s_f, a) and (s_f, a, s'_f) with the configured state features."""
+    def inputs(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> tuple[Tensor, Tensor]:
+        """Classifier inputs (s_f, a) and (s_f, a, s'_f) with the configured state features,
+        standardised with seed ``seed``'s statistics."""
         s = self._tensor(obs).index_select(-1, self.features)
         s2 = self._tensor(next_obs).index_select(-1, self.features)
         a = self._tensor(act)
         x_sa, x_sas = torch.cat([s, a], -1), torch.cat([s, a, s2], -1)
-        return (x_sa - self.mean_sa) / self.std_sa, (x_sas - self.mean_sas) / self.std_sas
+        return ((x_sa - self.mean_sa[seed, 0]) / self.std_sa[seed, 0],
+                (x_sas - self.mean_sas[seed, 0]) / self.std_sas[seed, 0])
 
-    def logits(self, obs: Any, act: Any, next_obs: Any) -> tuple[Tensor, Tensor]:
-        """Noise-free logits (B, 2) of q_sa and q_sas."""
-        x_sa, x_sas = self.inputs(obs, act, next_obs)
-        return self.q_sa(x_sa), self.q_sas(x_sas)
+    def logits(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> tuple[Tensor, Tensor]:
+        """Noise-free logits (B, 2) of seed ``seed``'s q_sa and q_sas."""
+        x_sa, x_sas = self.inputs(obs, act, next_obs, seed)
+        return (self.q_sa(x_sa[None], self.q_sa.member_params(seed))[0],
+                self.q_sas(x_sas[None], self.q_sas.member_params(seed))[0])
 
     # ------------------------------------------------------------------ training
     def update(self, src_obs: Any, src_act: Any, src_next: Any, tgt_obs: Any, tgt_act: Any,
                tgt_next: Any) -> dict[str, Tensor]:
-        """One cross-entropy step on a source batch and a target batch.
+        """One cross-entropy step on a source batch and a target batch (one seed).
 
         Each domain's loss is averaged separately, then the two are averaged, so the classes
         weigh the same even when the batches differ in size. Returns 0-dim tensors: loss,
         loss_sa, loss_sas, acc_sa, acc_sas (accuracies on the noisy training inputs).
         """
-        std = self.config.noise_std
-        src_sa, src_sas = self.inputs(src_obs, src_act, src_next)
-        tgt_sa, tgt_sas = self.inputs(tgt_obs, tgt_act, tgt_next)
-        n_src, n_tgt = src_sa.shape[0], tgt_sa.shape[0]
-        x_sa = torch.cat([src_sa, tgt_sa])
-        x_sas = torch.cat([src_sas, tgt_sas])
-        if std > 0:  # input noise regularises the classifiers; training only
-            x_sa = x_sa + std * torch.randn_like(x_sa)
-            x_sas = x_sas + std * torch.randn_like(x_sas)
+        if self.seeds != 1:
+            raise ValueError("DomainClassifiers.update: several seeds update together "
+                             "(update_seeds)")
+        return self.update_seeds([(src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next)])[0]
+
+    def _noisy(self, x: Tensor, k: int) -> Tensor:
+        """Training input noise, seed k's draw (its generator, else the global RNG)."""
+        if self.generators is None:
+            return x + self.config.noise_std * torch.randn_like(x)
+        return x + self.config.noise_std * torch.randn(x.shape, generator=self.generators[k],
+                                                       device=self.device)
+
+    def update_seeds(self, payloads: list[tuple]) -> list[dict[str, Tensor]]:
+        """One step for every seed, ``payloads[k]`` = seed k's (source obs, act, next obs,
+        target obs, act, next obs); one stacked forward and backward for all."""
+        inputs_sa, inputs_sas = [], []
+        for k, (so, sa, sn, to, ta, tn) in enumerate(payloads):
+            src_sa, src_sas = self.inputs(so, sa, sn, k)
+            tgt_sa, tgt_sas = self.inputs(to, ta, tn, k)
+            x_sa, x_sas = torch.cat([src_sa, tgt_sa]), torch.cat([src_sas, tgt_sas])
+            if self.config.noise_std > 0:  # input noise regularises the classifiers
+                x_sa, x_sas = self._noisy(x_sa, k), self._noisy(x_sas, k)
+            inputs_sa.append(x_sa)
+            inputs_sas.append(x_sas)
+        n_src, n_tgt = self._tensor(payloads[0][0]).shape[0], self._tensor(payloads[0][3]).shape[0]
         labels = torch.cat([torch.full((n_src,), SOURCE, device=self.device),
                             torch.full((n_tgt,), TARGET, device=self.device)])
         weight = torch.cat([torch.full((n_src,), 0.5 / n_src, device=self.device),
                             torch.full((n_tgt,), 0.5 / n_tgt, device=self.device)])
-        out_sa, out_sas = self.q_sa(x_sa), self.q_sas(x_sas)
-        # cross_entropy applies log-softmax to the logits: exactly one softmax
-        loss_sa = (F.cross_entropy(out_sa, labels, reduction="none") * weight).sum()
-        loss_sas = (F.cross_entropy(out_sas, labels, reduction="none") * weight).sum()
-        loss = loss_sa + loss_sas
-        self.optim.minimize(loss)
+        out_sa = self.q_sa(torch.stack(inputs_sa))  # (K, N, 2)
+        out_sas = self.q_sas(torch.stack(inputs_sas))
+        seeds, n = out_sa.shape[:2]
+        k_labels = labels.repeat(seeds)
+
+        def domain_loss(out: Tensor) -> Tensor:
+            # cross_entropy applies log-softmax to the logits: exactly one softmax; on
+            # (K N, 2) rows, the layout (and rounding) of the single-seed classifiers
+            ce = F.cross_entropy(out.reshape(seeds * n, 2), k_labels, reduction="none")
+            return (ce.view(seeds, n) * weight).sum(-1)
+
+        loss_sa, loss_sas = domain_loss(out_sa), domain_loss(out_sas)
+        loss = loss_sa + loss_sas  # (K,): each seed's own
+        self.optim.minimize(loss.sum())
         self.num_updates += 1
         with torch.no_grad():
-            acc_sa = ((out_sa.argmax(-1) == labels).float() * weight).sum()
-            acc_sas = ((out_sas.argmax(-1) == labels).float() * weight).sum()
-        return {"loss": loss.detach(), "loss_sa": loss_sa.detach(),
-                "loss_sas": loss_sas.detach(), "acc_sa": acc_sa, "acc_sas": acc_sas}
+            acc_sa = ((out_sa.argmax(-1) == labels).float() * weight).sum(-1)
+            acc_sas = ((out_sas.argmax(-1) == labels).float() * weight).sum(-1)
+        return [{"loss": loss[k].detach(), "loss_sa": loss_sa[k].detach(),
+                 "loss_sas": loss_sas[k].detach(), "acc_sa": acc_sa[k], "acc_sas": acc_sas[k]}
+                for k in range(len(payloads))]
 
     # ------------------------------------------------------------------ compensation
     @torch.no_grad()
-    def delta_r_dynamics(self, obs: Any, act: Any, next_obs: Any, *,
-                         with_metrics: bool = False) -> Tensor | tuple[Tensor, dict[str, Tensor]]:
+    def delta_r_dynamics(self, obs: Any, act: Any, next_obs: Any, *, with_metrics: bool = False,
+                         seed: int = 0) -> Tensor | tuple[Tensor, dict[str, Tensor]]:
         """Δr_dyn (B,) of transitions (s, a, s'); deterministic (no input noise).
 
         With ``with_metrics`` also returns {"clip_fraction", "delta_r_dyn_mean"} (0-dim).
         """
-        out_sa, out_sas = self.logits(obs, act, next_obs)
+        out_sa, out_sas = self.logits(obs, act, next_obs, seed)
         log_sa, log_sas = F.log_softmax(out_sa, -1), F.log_softmax(out_sas, -1)
         delta = ((log_sas[:, TARGET] - log_sas[:, SOURCE])
                  - (log_sa[:, TARGET] - log_sa[:, SOURCE]))
@@ -176,23 +254,92 @@ class DomainClassifiers:
         return delta, {"clip_fraction": clip_fraction, "delta_r_dyn_mean": delta.mean()}
 
     # ------------------------------------------------------------------ checkpoints
-    def state_dict(self) -> dict[str, Tensor]:
-        out = {f"q_sa.{k}": v for k, v in self.q_sa.state_dict().items()}
-        out |= {f"q_sas.{k}": v for k, v in self.q_sas.state_dict().items()}
-        out["num_target_transitions"] = torch.tensor(self.num_target_transitions)
-        out["num_updates"] = torch.tensor(self.num_updates)
+    def _seed_tensors(self, seed: int) -> dict[str, tuple[Tensor, int]]:
+        """Checkpoint name -> (stacked tensor, index) in the layout checkpoints have always
+        had: ``nn.Sequential`` names, (out, in) weights, (out,) biases."""
+        out: dict[str, tuple[Tensor, int]] = {}
+        for prefix, net in (("q_sa", self.q_sa), ("q_sas", self.q_sas)):
+            for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+                out[f"{prefix}.{2 * i}.weight"] = (w.transpose(1, 2), seed)
+                out[f"{prefix}.{2 * i}.bias"] = (b[:, 0], seed)
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
-            out[f"input.{name}"] = getattr(self, name)
-        out |= self.optim.flat_state("optim.")
+            out[f"input.{name}"] = (getattr(self, name)[:, 0], seed)
+        for i, (m, v) in enumerate(zip(self.optim.exp_avg, self.optim.exp_avg_sq, strict=True)):
+            m, v = (m[:, 0], v[:, 0]) if i % 2 else (m.transpose(1, 2), v.transpose(1, 2))
+            out[f"optim.{i}.exp_avg"], out[f"optim.{i}.exp_avg_sq"] = (m, seed), (v, seed)
+        return out
+
+    def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
+        out = {name: t[i] for name, (t, i) in self._seed_tensors(seed).items()}
+        out["num_target_transitions"] = torch.tensor(self.target_transitions[seed])
+        out["num_updates"] = torch.tensor(self.num_updates)
+        for i, step in enumerate(self.optim.step_count):
+            out[f"optim.{i}.step"] = step
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
-    def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        self.q_sa.load_state_dict({k[5:]: v for k, v in state.items() if k.startswith("q_sa.")})
-        self.q_sas.load_state_dict({k[6:]: v for k, v in state.items()
-                                    if k.startswith("q_sas.")})
-        self.num_target_transitions = int(state["num_target_transitions"])
+    def load_state_dict(self, state: dict[str, Tensor], seed: int = 0) -> None:
+        with torch.no_grad():
+            for name, (tensor, index) in self._seed_tensors(seed).items():
+                if name in state:  # old checkpoints: no input stats; never stepped: no moments
+                    tensor[index] = state[name].to(tensor)
+                elif not name.startswith(("input.", "optim.")):
+                    raise KeyError(f"classifier checkpoint has no {name!r}")
+            for i, step in enumerate(self.optim.step_count):
+                if f"optim.{i}.step" in state:
+                    step.copy_(state[f"optim.{i}.step"].reshape(()))
+        self.target_transitions[seed] = int(state["num_target_transitions"])
         self.num_updates = int(state.get("num_updates", torch.tensor(0)))
-        for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
-            if f"input.{name}" in state:
-                setattr(self, name, state[f"input.{name}"].to(self.device))
-        self.optim.load_flat_state(state, "optim.")
+
+
+class ClassifierMember:
+    """Seed ``k``'s view of stacked domain classifiers: the single-seed interface."""
+
+    def __init__(self, stack: DomainClassifiers, k: int):
+        self.stack, self.k = stack, k
+        self.config, self.device = stack.config, stack.device
+
+    @property
+    def features(self) -> Tensor:
+        return self.stack.features
+
+    @property
+    def num_updates(self) -> int:
+        return self.stack.num_updates
+
+    @property
+    def warmed_up(self) -> bool:
+        return self.stack.is_warmed_up(self.k)
+
+    @property
+    def num_target_transitions(self) -> int:
+        return self.stack.target_transitions[self.k]
+
+    def observe_target(self, n: int) -> None:
+        self.stack.observe_target(n, self.k)
+
+    def set_input_stats(self, obs: Any, act: Any, next_obs: Any) -> None:
+        self.stack.set_input_stats(obs, act, next_obs, self.k)
+
+    def inputs(self, obs: Any, act: Any, next_obs: Any) -> tuple[Tensor, Tensor]:
+        return self.stack.inputs(obs, act, next_obs, self.k)
+
+    def logits(self, obs: Any, act: Any, next_obs: Any) -> tuple[Tensor, Tensor]:
+        return self.stack.logits(obs, act, next_obs, self.k)
+
+    def delta_r_dynamics(self, obs: Any, act: Any, next_obs: Any, *,
+                         with_metrics: bool = False):
+        return self.stack.delta_r_dynamics(obs, act, next_obs, with_metrics=with_metrics,
+                                           seed=self.k)
+
+    def update(self, *batch) -> dict[str, Tensor]:
+        """One step of classifiers with this seed alone; stacked seeds update together."""
+        if self.stack.seeds != 1:
+            raise RuntimeError("stacked classifiers update all their seeds at once: drive "
+                               "the runs with rc_offline.transfer.seeds.lockstep")
+        return self.stack.update(*batch)
+
+    def state_dict(self) -> dict[str, Tensor]:
+        return self.stack.state_dict(self.k)
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        self.stack.load_state_dict(state, self.k)

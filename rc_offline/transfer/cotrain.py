@@ -140,6 +140,8 @@ class CoTrainedDynamics:
 class CoTrainRun(TransferRun):
     """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
 
+    stacks_classifiers = False  # wrapped in this algorithm's own mixing
+
     extra_metric_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
                      "source_theta", "mixed", "delta_r_dynamics_reverse",
                      "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",

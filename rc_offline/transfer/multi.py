@@ -145,6 +145,8 @@ class Transfer:
 class MultiTransferRun(TransferRun):
     """State and loop of one Algorithm-3 run; ``run()`` returns the summary dict."""
 
+    stacks_classifiers = False  # wrapped in this algorithm's own mixing
+
     extra_metric_columns = tuple(f"{w.lower()}_{k}" for w in WORLDS for k in
                           ("eval_return", "eval_score", "eval_success", "theta")) + (
         "m12_target_steps", "m21_target_steps")

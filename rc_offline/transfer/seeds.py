@@ -13,26 +13,35 @@ only the learning requests of the K runs meet in one stacked update.
   the same streams' generators. Without streams (one seed, the default) nothing is swapped
   and the global RNG is the seed's stream.
 - :class:`SeedGroup` hands out the learners: a run's n-th learner is seed k's member of the
-  group's n-th stacked SAC (Algorithm 2 has two learners per run, Algorithm 3 four).
+  group's n-th stack (Algorithm 1: its SAC and its domain classifiers; Algorithm 2 has two
+  SACs, Algorithm 3 four; their own classifiers stay per seed).
 - :class:`SeedMember`: one seed's view of a stacked learner, with the single-seed interface.
 - :func:`lockstep` drives the K runs' step generators (``TransferRun.step_requests``): each
-  yields ``(member, batch)`` when it needs an update and gets that member's metrics back.
+  yields ``(member, input)`` when it needs an update and gets that member's metrics back;
+  the stack's ``update_seeds`` answers the K requests at once.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Generator, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from rc_offline.agents.sac import SAC, Batch, SACConfig, stack_batches
+from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.compensation.classifiers import (
+    ClassifierConfig,
+    ClassifierMember,
+    DomainClassifiers,
+)
 
-# what a run's step yields and gets back: (learner, batch) -> that learner's metrics
-StepRequests = Generator[tuple["SeedMember", Batch], dict[str, Tensor], dict[str, Tensor]]
+# what a run's step yields and gets back: (learner, its input) -> that learner's metrics;
+# the learner is a seed's member of a stack (SAC with a Batch, or the domain classifiers
+# with their source and target transitions)
+StepRequests = Generator[tuple[Any, Any], dict[str, Tensor], dict[str, Tensor]]
 
 
 class SeedStreams:
@@ -143,14 +152,13 @@ class SeedGroup:
     def slot(self, k: int) -> SeedSlot:
         return SeedSlot(self, k)
 
-    def learner(self, n: int, k: int, obs_dim: int, act_dim: int, config: SACConfig,
-                device: torch.device) -> SeedMember:
-        """Seed ``k``'s member of the n-th stacked learner, its networks drawn now from the
-        global RNG (seed k's stream inside ``streams.active(k)``)."""
+    def stacked(self, n: int, k: int, build: Callable[[int, list | None], Any], config: Any):
+        """Seed ``k``'s part of the n-th stack (``build(seeds, generators)`` makes it on
+        first use), its networks drawn now from the global RNG (seed k's stream inside
+        ``streams.active(k)``)."""
         if n == len(self.stacks):
-            generators = None if self.streams is None else self.streams.generators
-            self.stacks.append(SAC(obs_dim, act_dim, config, device=device, seeds=self.size,
-                                   generators=generators, init=False))
+            self.stacks.append(build(self.size, None if self.streams is None
+                                     else self.streams.generators))
         stack = self.stacks[n]
         if stack.config != config:
             from rc_offline.errors import RcOfflineError
@@ -158,7 +166,7 @@ class SeedGroup:
             raise RcOfflineError("the seeds of one process must share their learner "
                                  "settings; run them with --seeds-per-process 1")
         stack.init_seed(k)
-        return SeedMember(stack, k)
+        return stack
 
 
 class SeedSlot:
@@ -167,11 +175,28 @@ class SeedSlot:
     def __init__(self, group: SeedGroup, k: int):
         self.group, self.k, self.count = group, k, 0
 
+    def _stacked(self, build: Callable[[int, list | None], Any], config: Any):
+        stack = self.group.stacked(self.count, self.k, build, config)
+        self.count += 1
+        return stack
+
     def learner(self, obs_dim: int, act_dim: int, config: SACConfig,
                 device: torch.device) -> SeedMember:
-        member = self.group.learner(self.count, self.k, obs_dim, act_dim, config, device)
-        self.count += 1
-        return member
+        """This seed's member of a stacked SAC."""
+        def build(seeds: int, generators: list | None) -> SAC:
+            return SAC(obs_dim, act_dim, config, device=device, seeds=seeds,
+                       generators=generators, init=False)
+
+        return SeedMember(self._stacked(build, config), self.k)
+
+    def classifiers(self, act_dim: int, config: ClassifierConfig,
+                    device: torch.device) -> ClassifierMember:
+        """This seed's member of stacked domain classifiers."""
+        def build(seeds: int, generators: list | None) -> DomainClassifiers:
+            return DomainClassifiers(act_dim, config, device=device, seeds=seeds,
+                                     generators=generators, init=False)
+
+        return self._stacked(build, config).member(self.k)
 
 
 def alone() -> SeedSlot:
@@ -202,7 +227,7 @@ def lockstep(steps: Sequence[StepRequests], streams: SeedStreams | None) -> list
         stack = requests[0][0].stack
         if any(m.stack is not stack or m.k != k for k, (m, _) in enumerate(requests)):
             raise RuntimeError("seeds of one group asked for different learners")
-        metrics = stack.update(stack_batches([b for _, b in requests]))
+        replies = stack.update_seeds([payload for _, payload in requests])
         for k in range(len(steps)):
-            advance(k, {name: value[k] for name, value in metrics.items()})
+            advance(k, replies[k])
     return results

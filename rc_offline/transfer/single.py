@@ -19,6 +19,7 @@ import torch
 
 from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats
 from rc_offline.cards import load_robot, load_task
+from rc_offline.compensation.classifiers import ClassifierMember
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
 from rc_offline.envs.tasks import (
     ACTION_DIM,
@@ -131,6 +132,9 @@ class TransferRun:
     """State and loop of one Algorithm-1 run; ``run()`` returns the summary dict."""
 
     extra_metric_columns: tuple[str, ...] = ()  # CSV columns after METRIC_COLUMNS (Alg. 2, 3)
+    # the domain classifiers are a member of the seed group's stack (Algorithm 1); Algorithms
+    # 2 and 3 wrap their classifiers in their own mixing and keep them per seed
+    stacks_classifiers = True
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True, seeds: SeedSlot | None = None):
@@ -246,7 +250,10 @@ class TransferRun:
         cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
                                min_target_transitions=self.config.classifier_warmup,
                                clip=self.config.delta_r_clip or None)
-        classifiers = DomainClassifiers(ACTION_DIM, cfg, device=self.device)
+        if self.stacks_classifiers:  # this seed's member of the group's stacked classifiers
+            classifiers = self.seed_slot.classifiers(ACTION_DIM, cfg, self.device)
+        else:
+            classifiers = DomainClassifiers(ACTION_DIM, cfg, device=self.device)
         # standardise inputs with source statistics, so noise_std is in units of spread
         idx = self.source.indices(min(len(self.source), 20_000), self.generator)
         classifiers.set_input_stats(self.source.obs[idx], self.source.action[idx],
@@ -447,7 +454,10 @@ class TransferRun:
             return None
         return pad_alpha_scale(self.explorer.alpha_scale(parts[0]["delta"]), size)
 
-    def _update_classifiers(self) -> dict[str, torch.Tensor]:
+    def _update_classifiers(self) -> StepRequests:
+        """The classifiers' step on balanced source and target batches: a request to the
+        stacked classifiers (answered with the other seeds'), or done here when they are
+        this run's own (Algorithms 2 and 3)."""
         if (self.classifiers is None or self.target_buffer.size == 0
                 or self.updates % self.config.classifier_every):
             return {}
@@ -455,8 +465,12 @@ class TransferRun:
         s = self.source.indices(half, self.generator)
         t = self.target_buffer.indices(half, self.generator)
         tb, src = self.target_buffer, self.source
-        out = self.classifiers.update(src.obs[s], src.action[s], src.next_obs[s],
-                                      tb.obs[t], tb.action[t], tb.next_obs[t])
+        batch = (src.obs[s], src.action[s], src.next_obs[s], tb.obs[t], tb.action[t],
+                 tb.next_obs[t])
+        if isinstance(self.classifiers, ClassifierMember):
+            out = yield self.classifiers, batch
+        else:
+            out = self.classifiers.update(*batch)
         return {"classifier_loss": out["loss"], "acc_sa": out["acc_sa"], "acc_sas": out["acc_sas"]}
 
     def _update_reward_model(self) -> dict[str, torch.Tensor]:
@@ -481,7 +495,7 @@ class TransferRun:
             self._take_target_step()
         if self.online is not None and self.updates % self.source_every == 0:
             self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
-        metrics = dict(self._update_classifiers())
+        metrics = dict((yield from self._update_classifiers()))
         if self.reward_model is not None:
             metrics.update(self._update_reward_model())
         batch, stats = self._batch()
