@@ -33,9 +33,10 @@ SETTINGS = {"alone": ["--seeds-per-process", "1"],
 
 
 def run(setting: str, args, runs: Path) -> tuple[float, list[float]]:
+    updates = ["--updates", str(args.updates)] if args.updates else []  # 0: the recipe's
     cmd = [sys.executable, "-m", "rc_offline.cli", "run", args.recipe, "--seeds",
-           str(args.seeds), "--updates", str(args.updates), "--variants", args.variant,
-           "--jobs", "1", "--runs-dir", str(runs), *SETTINGS[setting]]
+           str(args.seeds), *updates, "--variants", args.variant, "--jobs", "1",
+           "--runs-dir", str(runs), *SETTINGS[setting]]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     start = time.perf_counter()
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
@@ -51,7 +52,8 @@ def main() -> None:
     parser.add_argument("--recipe", default="v5a")
     parser.add_argument("--variant", default="v5a_low_r_algo")
     parser.add_argument("--seeds", type=int, default=4)
-    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--updates", type=int, default=2000,
+                        help="SAC updates per run; 0: the recipe's own (v5a: 10000)")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=SETTINGS)
     args = parser.parse_args()
     results = {}
@@ -62,8 +64,9 @@ def main() -> None:
             print(f"{setting}: {wall:.1f} s, scores {[round(s, 2) for s in scores]}",
                   file=sys.stderr)
     base = results.get("alone", (None,))[0]
-    print(f"\n`rc-offline run {args.recipe} --variants {args.variant} --seeds {args.seeds} "
-          f"--updates {args.updates} --jobs 1`, {os.cpu_count()} cores\n")
+    updates = f" --updates {args.updates}" if args.updates else ""
+    print(f"\n`rc-offline run {args.recipe} --variants {args.variant} --seeds {args.seeds}"
+          f"{updates} --jobs 1`, {os.cpu_count()} cores\n")
     print("| setting | wall s | speed-up over alone | mean final score |")
     print("|---|---:|---:|---:|")
     for setting, (wall, scores) in results.items():
