@@ -68,19 +68,17 @@ class FusedAdam:
                 self.exp_avg[i].copy_(entry["exp_avg"])
                 self.exp_avg_sq[i].copy_(entry["exp_avg_sq"])
 
-    def flat_state(self, prefix: str) -> dict[str, Tensor]:
-        """The moments as ``{prefix}{index}.{name}`` tensors, the layout checkpoints use."""
-        return {f"{prefix}{i}.{k}": v for i, entry in self.state_dict().items()
-                for k, v in entry.items()}
+    def step_state(self, prefix: str) -> dict[str, Tensor]:
+        """The step counters as ``{prefix}{index}.step`` (the checkpoint layout; the moments
+        are saved by the learner, which may hold several seeds in one parameter)."""
+        return {f"{prefix}{i}.step": step for i, step in enumerate(self.step_count)}
 
-    def load_flat_state(self, state: dict[str, Tensor], prefix: str) -> None:
-        """Inverse of :meth:`flat_state`; keys without ``prefix`` are ignored."""
-        restored: dict[int, dict[str, Tensor]] = {}
-        for k, v in state.items():
-            if k.startswith(prefix):
-                idx, key = k[len(prefix):].split(".", 1)
-                restored.setdefault(int(idx), {})[key] = v
-        self.load_state_dict(restored)
+    def load_step_state(self, state: dict[str, Tensor], prefix: str) -> None:
+        """Inverse of :meth:`step_state`; a counter missing from ``state`` stays as it is."""
+        with torch.no_grad():
+            for i, step in enumerate(self.step_count):
+                if f"{prefix}{i}.step" in state:
+                    step.copy_(state[f"{prefix}{i}.step"].reshape(()))
 
 
 def clip_grad_norm_(grads: Sequence[Tensor], max_norm: float, groups: int = 1) -> None:

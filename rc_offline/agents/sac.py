@@ -153,6 +153,45 @@ class EnsembleMLP(nn.Module):
         """Member ``k``'s weights then biases as (1, ...) slices (views)."""
         return [p[k:k + 1] for p in (*self.weights, *self.biases)]
 
+    def init_linear(self, k: int) -> None:
+        """Draw member ``k`` from the global RNG as ``nn.Linear`` layers built one after the
+        other would be (weight in (out, in), then bias), so a one-member stack starts where
+        an ``nn.Sequential`` of ``nn.Linear`` started."""
+        with torch.no_grad():
+            for w, b, (fan_in, fan_out) in zip(self.weights, self.biases, self.layer_shapes(),
+                                               strict=True):
+                linear_weight = torch.empty(fan_out, fan_in)
+                nn.init.kaiming_uniform_(linear_weight, a=math.sqrt(5))
+                w[k] = linear_weight.T
+                bound = 1.0 / math.sqrt(fan_in)
+                b[k].uniform_(-bound, bound)
+
+
+def linear_layout(tensor: Tensor, bias: bool) -> Tensor:
+    """A stacked (K, in, out) weight or (K, 1, out) bias, or its Adam moment, viewed as K
+    ``nn.Linear`` tensors: (K, out, in) or (K, out). Checkpoints keep that layout."""
+    return tensor[:, 0] if bias else tensor.transpose(1, 2)
+
+
+SeedSlices = dict[str, tuple[Tensor, "int | slice"]]  # checkpoint name -> (stacked, index)
+
+
+def read_seed(slices: SeedSlices) -> dict[str, Tensor]:
+    """One seed's checkpoint tensors from its slices of the stacked ones."""
+    return {name: tensor[index] for name, (tensor, index) in slices.items()}
+
+
+def write_seed(slices: SeedSlices, state: dict[str, Tensor], optional: tuple[str, ...],
+               what: str) -> None:
+    """Copy one seed's checkpoint tensors into its slices; names starting with ``optional``
+    may be missing (older checkpoints, moments of a never-stepped optimiser)."""
+    with torch.no_grad():
+        for name, (tensor, index) in slices.items():
+            if name in state:
+                tensor[index] = state[name].to(tensor)
+            elif not name.startswith(optional):
+                raise KeyError(f"{what} checkpoint has no {name!r}")
+
 
 class ObservationScaler(nn.Module):
     """(obs - mean) / std with fixed per-member buffers (saved in checkpoints, never trained)."""
@@ -214,14 +253,8 @@ class TanhGaussianActor(nn.Module):
 
     def init_seed(self, k: int) -> None:
         """Draw seed ``k``'s layers from the global RNG in ``nn.Linear``'s order and law."""
-        with torch.no_grad():
-            for w, b, (fan_in, fan_out) in zip(self.net.weights, self.net.biases,
-                                               self.net.layer_shapes(), strict=True):
-                linear_weight = torch.empty(fan_out, fan_in)  # nn.Linear's (out, in)
-                nn.init.kaiming_uniform_(linear_weight, a=math.sqrt(5))
-                w[k] = linear_weight.T
-                bound = 1.0 / math.sqrt(fan_in)
-                b[k].uniform_(-bound, bound)
+        self.net.init_linear(k)
+        self.weights_changed()
 
     def _heads(self, obs: Tensor, member: int | None) -> tuple[Tensor, Tensor]:
         """Mean and log std of every seed for obs (K, B, obs_dim), or of seed ``member``
@@ -343,11 +376,13 @@ class SAC:
             for k in range(seeds):
                 self.init_seed(k)
 
+    def member(self, k: int) -> SeedMember:
+        return SeedMember(self, k)
+
     def init_seed(self, k: int) -> None:
         """Draw seed ``k``'s networks from the global RNG, in the single-seed learner's order
         (actor, critics, then the target critics' own draw, which a copy replaces)."""
         self.actor.init_seed(k)
-        self.actor.weights_changed()
         self.critic.init_seed(k)
         self.critic_target.init_seed(k)
         with torch.no_grad():
@@ -395,7 +430,7 @@ class SAC:
         if batch.obs.dim() == 2:
             if self.seeds != 1:
                 raise ValueError(f"SAC.update: a single-seed batch for {self.seeds} seeds")
-            return {k: v[0] for k, v in self._update(stack_batches([batch])).items()}
+            return self.update_seeds([batch])[0]
         return self._update(batch)
 
     def update_seeds(self, batches: Sequence[Batch]) -> list[dict[str, Tensor]]:
@@ -490,18 +525,17 @@ class SAC:
         config = from_mapping(SACConfig, hparams["config"], "<checkpoint hparams>")
         return cls(hparams["obs_dim"], hparams["act_dim"], config, device=device)
 
-    def _seed_slices(self, seed: int) -> dict[str, tuple[Tensor, slice]]:
+    def _seed_slices(self, seed: int) -> SeedSlices:
         """Checkpoint name -> (stacked tensor, seed's index) in the single-seed layout that
-        checkpoints have always had (``nn.Linear`` names for the actor)."""
+        checkpoints have always had (``nn.Linear`` names and layout for the actor)."""
         one, two = seed, slice(2 * seed, 2 * seed + 2)
-        out: dict[str, tuple[Tensor, int | slice]] = {}
+        out: SeedSlices = {}
         hidden = len(self.actor.net.weights) - 1
         for i, (w, b) in enumerate(zip(self.actor.net.weights, self.actor.net.biases,
                                        strict=True)):
             name = f"actor.trunk.{2 * i}" if i < hidden else "actor.head"
-            # checkpoints keep nn.Linear's (out, in) weights and (out,) biases
-            out[f"{name}.weight"] = (w.transpose(1, 2), one)
-            out[f"{name}.bias"] = (b[:, 0], one)
+            out[f"{name}.weight"] = (linear_layout(w, bias=False), one)
+            out[f"{name}.bias"] = (linear_layout(b, bias=True), one)
         for prefix, module in (("critic", self.critic), ("critic_target", self.critic_target)):
             for i, w in enumerate(module.net.weights):
                 out[f"{prefix}.net.weights.{i}"] = (w, two)
@@ -515,9 +549,8 @@ class SAC:
         for name, opt in self._optimizers().items():
             index = two if name == "critic" else one
             for i, (m, v) in enumerate(zip(opt.exp_avg, opt.exp_avg_sq, strict=True)):
-                if name == "actor":  # saved in nn.Linear's layout, as the actor's own
-                    m, v = (m[:, 0], v[:, 0]) if i % 2 else (m.transpose(1, 2),
-                                                             v.transpose(1, 2))
+                if name == "actor":  # in nn.Linear's layout, as the actor's own (W, b, ...)
+                    m, v = linear_layout(m, bias=i % 2 == 1), linear_layout(v, bias=i % 2 == 1)
                 out[f"optim.{name}.{i}.exp_avg"] = (m, index)
                 out[f"optim.{name}.{i}.exp_avg_sq"] = (v, index)
         return out
@@ -525,11 +558,10 @@ class SAC:
     def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
         """Seed ``seed``'s flat name -> tensor map (networks, temperature, optimiser moments)
         for safetensors, in the single-seed layout."""
-        out = {name: tensor[index] for name, (tensor, index) in self._seed_slices(seed).items()}
+        out = read_seed(self._seed_slices(seed))
         out["num_updates"] = torch.tensor(self.num_updates, dtype=torch.int64)
         for name, opt in self._optimizers().items():
-            for i, step in enumerate(opt.step_count):
-                out[f"optim.{name}.{i}.step"] = step
+            out |= opt.step_state(f"optim.{name}.")
         # safetensors wants contiguous tensors that share no memory
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
@@ -540,20 +572,78 @@ class SAC:
         for prefix in ("actor", "critic", "critic_target"):
             state.setdefault(f"{prefix}.scaler.mean", torch.zeros(self.obs_dim))
             state.setdefault(f"{prefix}.scaler.inv_std", torch.ones(self.obs_dim))
-        slices = self._seed_slices(seed)
-        with torch.no_grad():
-            for name, (tensor, index) in slices.items():
-                if name.startswith("optim.") and name not in state:
-                    continue  # never stepped: moments stay zero
-                if name not in state:
-                    raise KeyError(f"SAC checkpoint has no {name!r}")
-                tensor[index] = state[name].to(tensor)
-            for name, opt in self._optimizers().items():
-                for i, step in enumerate(opt.step_count):
-                    if f"optim.{name}.{i}.step" in state:
-                        step.copy_(state[f"optim.{name}.{i}.step"].reshape(()))
+        write_seed(self._seed_slices(seed), state, ("optim.",), "SAC")
+        for name, opt in self._optimizers().items():
+            opt.load_step_state(state, f"optim.{name}.")
         self.num_updates = int(state["num_updates"])
         self.actor.weights_changed()
 
     def _optimizers(self) -> dict[str, FusedAdam]:
         return {"actor": self.actor_optim, "critic": self.critic_optim, "alpha": self.alpha_optim}
+
+
+class StackMember:
+    """Seed ``k``'s view of a stack of K seeds' networks (SAC, the domain classifiers): the
+    single-seed interface a run uses, its checkpoint in the single-seed layout."""
+
+    def __init__(self, stack, k: int):
+        self.stack, self.k = stack, k
+
+    @property
+    def config(self):
+        return self.stack.config
+
+    @property
+    def device(self) -> torch.device:
+        return self.stack.device
+
+    @property
+    def num_updates(self) -> int:
+        return self.stack.num_updates
+
+    def _alone(self) -> None:
+        if self.stack.seeds != 1:
+            raise RuntimeError("stacked seeds update together: drive the runs with "
+                               "rc_offline.transfer.seeds.lockstep")
+
+    def state_dict(self) -> dict[str, Tensor]:
+        return self.stack.state_dict(self.k)
+
+    def load_state_dict(self, state: dict[str, Tensor]) -> None:
+        self.stack.load_state_dict(state, self.k)
+
+
+class SeedMember(StackMember):
+    """Seed ``k``'s view of a stacked :class:`SAC`: what a run uses of a single-seed SAC."""
+
+    @property
+    def alpha(self) -> Tensor:
+        return self.stack.log_alpha.detach()[self.k].exp()
+
+    # the stacked modules, for tests and tools that look inside (seed k is index k, or
+    # 2k and 2k + 1 for the critics' heads)
+    @property
+    def actor(self) -> TanhGaussianActor:
+        return self.stack.actor
+
+    @property
+    def critic(self) -> TwinCritic:
+        return self.stack.critic
+
+    @property
+    def log_alpha(self) -> Tensor:
+        return self.stack.log_alpha
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        return self.stack.act(obs, deterministic, seed=self.k)
+
+    def update(self, batch: Batch) -> dict[str, Tensor]:
+        """One update of a learner with this seed alone; stacked seeds update together."""
+        self._alone()
+        return self.stack.update(batch)
+
+    def set_observation_stats(self, mean: Tensor, std: Tensor) -> None:
+        self.stack.set_observation_stats(mean, std, seed=self.k)
+
+    def hparams(self) -> dict:
+        return self.stack.hparams()

@@ -15,7 +15,6 @@ softmax (a known bug in public DARC code that floors the loss at about 0.313).
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import numpy as np
@@ -23,7 +22,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from rc_offline.agents.sac import EnsembleMLP
+from rc_offline.agents.sac import (
+    EnsembleMLP,
+    SeedSlices,
+    StackMember,
+    linear_layout,
+    read_seed,
+    write_seed,
+)
 from rc_offline.config import spec
 from rc_offline.envs.tasks import ROBOT_STATE
 from rc_offline.optim import FusedAdam
@@ -60,19 +66,6 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
 
 
 Transitions = tuple[Any, Any, Any]  # (obs, action, next_obs)
-
-
-def init_linear_stack(net: EnsembleMLP, k: int) -> None:
-    """Draw member ``k`` of a stacked MLP from the global RNG as ``nn.Linear`` layers would
-    be drawn one after the other (weight, then bias)."""
-    with torch.no_grad():
-        for w, b, (fan_in, fan_out) in zip(net.weights, net.biases, net.layer_shapes(),
-                                           strict=True):
-            linear_weight = torch.empty(fan_out, fan_in)  # nn.Linear's (out, in)
-            nn.init.kaiming_uniform_(linear_weight, a=math.sqrt(5))
-            w[k] = linear_weight.T
-            bound = 1.0 / math.sqrt(fan_in)
-            b[k].uniform_(-bound, bound)
 
 
 class DomainClassifiers:
@@ -113,8 +106,8 @@ class DomainClassifiers:
 
     def init_seed(self, k: int) -> None:
         """Draw seed ``k``'s networks from the global RNG (q_sa's layers, then q_sas')."""
-        init_linear_stack(self.q_sa, k)
-        init_linear_stack(self.q_sas, k)
+        self.q_sa.init_linear(k)
+        self.q_sas.init_linear(k)
 
     def member(self, k: int) -> ClassifierMember:
         return ClassifierMember(self, k)
@@ -205,7 +198,7 @@ class DomainClassifiers:
                 x_sa, x_sas = self._noisy(x_sa, k), self._noisy(x_sas, k)
             inputs_sa.append(x_sa)
             inputs_sas.append(x_sas)
-        n_src, n_tgt = self._tensor(payloads[0][0]).shape[0], self._tensor(payloads[0][3]).shape[0]
+        n_src, n_tgt = src_sa.shape[0], tgt_sa.shape[0]  # the same for every seed
         labels = torch.cat([torch.full((n_src,), SOURCE, device=self.device),
                             torch.full((n_tgt,), TARGET, device=self.device)])
         weight = torch.cat([torch.full((n_src,), 0.5 / n_src, device=self.device),
@@ -254,57 +247,42 @@ class DomainClassifiers:
         return delta, {"clip_fraction": clip_fraction, "delta_r_dyn_mean": delta.mean()}
 
     # ------------------------------------------------------------------ checkpoints
-    def _seed_tensors(self, seed: int) -> dict[str, tuple[Tensor, int]]:
+    def _seed_slices(self, seed: int) -> SeedSlices:
         """Checkpoint name -> (stacked tensor, index) in the layout checkpoints have always
-        had: ``nn.Sequential`` names, (out, in) weights, (out,) biases."""
-        out: dict[str, tuple[Tensor, int]] = {}
+        had: ``nn.Sequential`` names, ``nn.Linear``'s weights and biases."""
+        out: SeedSlices = {}
         for prefix, net in (("q_sa", self.q_sa), ("q_sas", self.q_sas)):
             for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
-                out[f"{prefix}.{2 * i}.weight"] = (w.transpose(1, 2), seed)
-                out[f"{prefix}.{2 * i}.bias"] = (b[:, 0], seed)
+                out[f"{prefix}.{2 * i}.weight"] = (linear_layout(w, bias=False), seed)
+                out[f"{prefix}.{2 * i}.bias"] = (linear_layout(b, bias=True), seed)
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
             out[f"input.{name}"] = (getattr(self, name)[:, 0], seed)
         for i, (m, v) in enumerate(zip(self.optim.exp_avg, self.optim.exp_avg_sq, strict=True)):
-            m, v = (m[:, 0], v[:, 0]) if i % 2 else (m.transpose(1, 2), v.transpose(1, 2))
-            out[f"optim.{i}.exp_avg"], out[f"optim.{i}.exp_avg_sq"] = (m, seed), (v, seed)
+            out[f"optim.{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
+            out[f"optim.{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
         return out
 
     def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
-        out = {name: t[i] for name, (t, i) in self._seed_tensors(seed).items()}
+        out = read_seed(self._seed_slices(seed))
         out["num_target_transitions"] = torch.tensor(self.target_transitions[seed])
         out["num_updates"] = torch.tensor(self.num_updates)
-        for i, step in enumerate(self.optim.step_count):
-            out[f"optim.{i}.step"] = step
+        out |= self.optim.step_state("optim.")
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
     def load_state_dict(self, state: dict[str, Tensor], seed: int = 0) -> None:
-        with torch.no_grad():
-            for name, (tensor, index) in self._seed_tensors(seed).items():
-                if name in state:  # old checkpoints: no input stats; never stepped: no moments
-                    tensor[index] = state[name].to(tensor)
-                elif not name.startswith(("input.", "optim.")):
-                    raise KeyError(f"classifier checkpoint has no {name!r}")
-            for i, step in enumerate(self.optim.step_count):
-                if f"optim.{i}.step" in state:
-                    step.copy_(state[f"optim.{i}.step"].reshape(()))
+        # old checkpoints have no input statistics; a never-stepped optimiser no moments
+        write_seed(self._seed_slices(seed), state, ("input.", "optim."), "classifier")
+        self.optim.load_step_state(state, "optim.")
         self.target_transitions[seed] = int(state["num_target_transitions"])
         self.num_updates = int(state.get("num_updates", torch.tensor(0)))
 
 
-class ClassifierMember:
+class ClassifierMember(StackMember):
     """Seed ``k``'s view of stacked domain classifiers: the single-seed interface."""
-
-    def __init__(self, stack: DomainClassifiers, k: int):
-        self.stack, self.k = stack, k
-        self.config, self.device = stack.config, stack.device
 
     @property
     def features(self) -> Tensor:
         return self.stack.features
-
-    @property
-    def num_updates(self) -> int:
-        return self.stack.num_updates
 
     @property
     def warmed_up(self) -> bool:
@@ -333,13 +311,5 @@ class ClassifierMember:
 
     def update(self, *batch) -> dict[str, Tensor]:
         """One step of classifiers with this seed alone; stacked seeds update together."""
-        if self.stack.seeds != 1:
-            raise RuntimeError("stacked classifiers update all their seeds at once: drive "
-                               "the runs with rc_offline.transfer.seeds.lockstep")
+        self._alone()
         return self.stack.update(*batch)
-
-    def state_dict(self) -> dict[str, Tensor]:
-        return self.stack.state_dict(self.k)
-
-    def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        self.stack.load_state_dict(state, self.k)

@@ -249,8 +249,13 @@ def needed_sources(todo: list[Job]) -> set[str]:
 
 # -- processes --------------------------------------------------------------------------------
 def transfer_argv(config: TransferConfig, seed: int, out: Path) -> list[str]:
-    """``rc-offline transfer`` flags reproducing ``config`` exactly."""
-    argv = ["--seed", str(seed), "--out", str(out)]
+    """``rc-offline transfer`` flags reproducing ``config`` exactly, for one seed."""
+    return ["--seed", str(seed), "--out", str(out), *config_argv(config)]
+
+
+def config_argv(config: TransferConfig) -> list[str]:
+    """The flags of every ``TransferConfig`` field."""
+    argv = []
     for f in dataclasses.fields(TransferConfig):
         value, flag = getattr(config, f.name), "--" + f.name.replace("_", "-")
         if isinstance(value, bool):
@@ -314,9 +319,8 @@ def group_args(group: JobGroup) -> list[str]:
     first = group.jobs[0].spec
     config = dataclasses.replace(first.config, threads=group.threads)
     seeds = ",".join(str(j.spec.seed) for j in group.jobs)
-    argv = transfer_argv(config, first.seed, first.out_dir)
-    flags = argv[argv.index("--out") + 2:]  # the config's flags, after --seed and --out
-    return ["transfer", *flags, "--seeds", seeds, "--out", str(first.out_dir.parent), "--quiet"]
+    return ["transfer", *config_argv(config), "--seeds", seeds, "--out",
+            str(first.out_dir.parent), "--quiet"]
 
 
 def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int,

@@ -230,7 +230,15 @@ def _append_whole(path: Path, data: bytes) -> None:
 
 def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
     """Tensors and metadata of a run's checkpoint; refuses anything that is not safetensors."""
-    run = Path(run)
+    return _read_checkpoint(Path(run), tensors=True)
+
+
+def load_checkpoint_meta(run: Path) -> dict:
+    """The metadata of a run's checkpoint (its safetensors header only, no tensors read)."""
+    return _read_checkpoint(Path(run), tensors=False)[1]
+
+
+def _read_checkpoint(run: Path, tensors: bool) -> tuple[dict[str, torch.Tensor], dict]:
     path = run / CHECKPOINT if run.is_dir() else run
     meta_path = path.with_name(CHECKPOINT_META)
     if not path.exists():
@@ -238,7 +246,7 @@ def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
     try:
         with safe_open(str(path), framework="pt") as f:
             header = f.metadata() or {}
-        tensors = load_file(str(path))
+        loaded = load_file(str(path)) if tensors else {}
     except (SafetensorError, OSError, ValueError) as err:
         raise RcOfflineError(f"{path}: not a safetensors checkpoint ({err}); refusing to load it")\
             from None
@@ -250,7 +258,7 @@ def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise RcOfflineError(f"{path}: its metadata is not valid JSON; the checkpoint is "
                              "damaged") from None
-    return tensors, meta
+    return loaded, meta
 
 
 # -- policy videos ------------------------------------------------------------------------

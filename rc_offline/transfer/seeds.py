@@ -15,7 +15,8 @@ only the learning requests of the K runs meet in one stacked update.
 - :class:`SeedGroup` hands out the learners: a run's n-th learner is seed k's member of the
   group's n-th stack (Algorithm 1: its SAC and its domain classifiers; Algorithm 2 has two
   SACs, Algorithm 3 four; their own classifiers stay per seed).
-- :class:`SeedMember`: one seed's view of a stacked learner, with the single-seed interface.
+- :class:`~rc_offline.agents.sac.SeedMember` (and the classifiers' ``ClassifierMember``):
+  one seed's view of a stack, with the single-seed interface.
 - :func:`lockstep` drives the K runs' step generators (``TransferRun.step_requests``): each
   yields ``(member, input)`` when it needs an update and gets that member's metrics back;
   the stack's ``update_seeds`` answers the K requests at once.
@@ -27,16 +28,18 @@ import contextlib
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor
 
-from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.agents.sac import SAC, SACConfig, SeedMember
 from rc_offline.compensation.classifiers import (
     ClassifierConfig,
     ClassifierMember,
     DomainClassifiers,
 )
+
+__all__ = ["SeedGroup", "SeedMember", "SeedSlot", "SeedStreams", "StepRequests", "active",
+           "alone", "lockstep"]
 
 # what a run's step yields and gets back: (learner, its input) -> that learner's metrics;
 # the learner is a seed's member of a stack (SAC with a Batch, or the domain classifiers
@@ -81,65 +84,6 @@ def active(streams: SeedStreams | None, k: int):
     return contextlib.nullcontext() if streams is None else streams.active(k)
 
 
-class SeedMember:
-    """Seed ``k``'s view of a stacked learner: what a run uses of a single-seed SAC."""
-
-    def __init__(self, stack: SAC, k: int):
-        self.stack, self.k = stack, k
-
-    @property
-    def config(self) -> SACConfig:
-        return self.stack.config
-
-    @property
-    def device(self) -> torch.device:
-        return self.stack.device
-
-    @property
-    def num_updates(self) -> int:
-        return self.stack.num_updates
-
-    @property
-    def alpha(self) -> Tensor:
-        return self.stack.log_alpha.detach()[self.k].exp()
-
-    # the stacked modules, for tests and tools that look inside (seed k is index k, or
-    # 2k and 2k + 1 for the critics' heads)
-    @property
-    def actor(self):
-        return self.stack.actor
-
-    @property
-    def critic(self):
-        return self.stack.critic
-
-    @property
-    def log_alpha(self) -> Tensor:
-        return self.stack.log_alpha
-
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        return self.stack.act(obs, deterministic, seed=self.k)
-
-    def update(self, batch: Batch) -> dict[str, Tensor]:
-        """One update of a learner with this seed alone; stacked seeds update together."""
-        if self.stack.seeds != 1:
-            raise RuntimeError("a stacked learner updates all its seeds at once: drive the "
-                               "runs with rc_offline.transfer.seeds.lockstep")
-        return self.stack.update(batch)
-
-    def set_observation_stats(self, mean: Tensor, std: Tensor) -> None:
-        self.stack.set_observation_stats(mean, std, seed=self.k)
-
-    def hparams(self) -> dict:
-        return self.stack.hparams()
-
-    def state_dict(self) -> dict[str, Tensor]:
-        return self.stack.state_dict(self.k)
-
-    def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        self.stack.load_state_dict(state, self.k)
-
-
 class SeedGroup:
     """The stacked learners of K runs; :meth:`slot` is what run k asks for its learners."""
 
@@ -147,13 +91,13 @@ class SeedGroup:
         if streams is None and size != 1:
             raise ValueError("a group of several seeds needs their streams")
         self.size, self.streams = size, streams
-        self.stacks: list[SAC] = []
+        self.stacks: list[Any] = []  # SAC or DomainClassifiers, each over the K seeds
 
     def slot(self, k: int) -> SeedSlot:
         return SeedSlot(self, k)
 
-    def stacked(self, n: int, k: int, build: Callable[[int, list | None], Any], config: Any):
-        """Seed ``k``'s part of the n-th stack (``build(seeds, generators)`` makes it on
+    def member(self, n: int, k: int, build: Callable[[int, list | None], Any], config: Any):
+        """Seed ``k``'s member of the n-th stack (``build(seeds, generators)`` makes it on
         first use), its networks drawn now from the global RNG (seed k's stream inside
         ``streams.active(k)``)."""
         if n == len(self.stacks):
@@ -166,7 +110,7 @@ class SeedGroup:
             raise RcOfflineError("the seeds of one process must share their learner "
                                  "settings; run them with --seeds-per-process 1")
         stack.init_seed(k)
-        return stack
+        return stack.member(k)
 
 
 class SeedSlot:
@@ -175,10 +119,10 @@ class SeedSlot:
     def __init__(self, group: SeedGroup, k: int):
         self.group, self.k, self.count = group, k, 0
 
-    def _stacked(self, build: Callable[[int, list | None], Any], config: Any):
-        stack = self.group.stacked(self.count, self.k, build, config)
+    def _member(self, build: Callable[[int, list | None], Any], config: Any):
+        member = self.group.member(self.count, self.k, build, config)
         self.count += 1
-        return stack
+        return member
 
     def learner(self, obs_dim: int, act_dim: int, config: SACConfig,
                 device: torch.device) -> SeedMember:
@@ -187,7 +131,7 @@ class SeedSlot:
             return SAC(obs_dim, act_dim, config, device=device, seeds=seeds,
                        generators=generators, init=False)
 
-        return SeedMember(self._stacked(build, config), self.k)
+        return self._member(build, config)
 
     def classifiers(self, act_dim: int, config: ClassifierConfig,
                     device: torch.device) -> ClassifierMember:
@@ -196,7 +140,7 @@ class SeedSlot:
             return DomainClassifiers(act_dim, config, device=device, seeds=seeds,
                                      generators=generators, init=False)
 
-        return self._stacked(build, config).member(self.k)
+        return self._member(build, config)
 
 
 def alone() -> SeedSlot:
@@ -208,7 +152,7 @@ def lockstep(steps: Sequence[StepRequests], streams: SeedStreams | None) -> list
     """Drive K step generators together: every request of one round goes to the same
     stacked learner (seed k asks for member k) and is answered by one stacked update. Each
     seed's own code runs inside its stream. Returns each generator's return value."""
-    requests: list[tuple[SeedMember, Batch] | None] = [None] * len(steps)
+    requests: list[tuple[Any, Any] | None] = [None] * len(steps)  # (member, its input)
     results: list[Any] = [None] * len(steps)
 
     def advance(k: int, reply: dict[str, Tensor] | None) -> None:

@@ -694,8 +694,9 @@ def run_class(algorithm: str):
 
 
 def run_together(runs: list[TransferRun], streams: SeedStreams | None) -> list[dict]:
-    """Run K runs of one :class:`.seeds.SeedGroup` to their end, every update of theirs one
-    stacked update; each run's own work happens in its seed's stream. Returns the summaries."""
+    """Run K runs of one :class:`.seeds.SeedGroup` (whose ``streams`` these are) to their
+    end, every update of theirs one stacked update; each run's own work happens in its
+    seed's stream. Returns the summaries."""
     if len({run.updates for run in runs}) > 1:
         raise ValueError("runs stepped together must be at the same update")
     for k, run in enumerate(runs):
@@ -713,10 +714,10 @@ def run_together(runs: list[TransferRun], streams: SeedStreams | None) -> list[d
     return summaries
 
 
-def seed_group(seeds: list[int], device: str) -> tuple[SeedGroup, SeedStreams | None]:
+def seed_group(seeds: list[int], device: str) -> SeedGroup:
     """The group K seeds are stepped in (one seed alone: no streams to swap)."""
     streams = SeedStreams(seeds, resolve_device(device)) if len(seeds) > 1 else None
-    return SeedGroup(len(seeds), streams), streams
+    return SeedGroup(len(seeds), streams)
 
 
 def _finish(rundir: RunDirectory, run: TransferRun, summary: dict,
@@ -750,7 +751,8 @@ def run_transfer_seeds(config: TransferConfig, seeds: list[int], outs: list[Path
     """K runs of one config in this process, stepped together (the seed axis): each seed
     writes the run directory it would write alone, with the same results up to fp32
     round-off of the stacked matmuls."""
-    group, streams = seed_group(seeds, config.device)
+    group = seed_group(seeds, config.device)
+    streams = group.streams
     rundirs: list[RunDirectory] = []
     runs: list[TransferRun] = []
     try:
@@ -781,7 +783,9 @@ def _reopen(path: Path) -> tuple[RunDirectory, TransferConfig, int, int]:
     config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
     updates = 0
     if (rundir.path / "checkpoint.safetensors").exists():
-        updates = int(rundir.load_checkpoint()[1]["updates"])
+        from rc_offline.transfer.rundir import load_checkpoint_meta
+
+        updates = int(load_checkpoint_meta(rundir.path)["updates"])  # the header only
     return rundir, config, seed, updates
 
 
@@ -810,7 +814,8 @@ def resume_transfers(paths: list[Path], progress: bool = True,
     for updates in sorted({e[3] for e in entries}):
         part = [e for e in entries if e[3] == updates]
         config = part[0][1]
-        group, streams = seed_group([e[2] for e in part], config.device)
+        group = seed_group([e[2] for e in part], config.device)
+        streams = group.streams
         runs = []
         for k, (rundir, _, seed, _) in enumerate(part):
             with active(streams, k):
