@@ -4,7 +4,10 @@
 share of op time spent in matmuls, the ops per update, and with ``--compile`` the speed of
 the critic and actor losses compiled with inductor against eager, interleaved rounds.
 
-    .venv/bin/python benchmarks/profile_sac.py [--updates 50] [--compile]
+    .venv/bin/python benchmarks/profile_sac.py [--updates 50] [--compile] [--seeds K]
+
+``--seeds K`` profiles a learner of K stacked seeds (each its own batch) and also gives the
+shares of ReLU backward and of copies, the element-wise work that grows with K.
 """
 
 from __future__ import annotations
@@ -18,6 +21,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_sac import update_flops  # noqa: E402
 
 from rc_offline.agents.sac import SAC, Batch, SACConfig  # noqa: E402
 
@@ -35,7 +41,7 @@ def replay() -> dict[str, torch.Tensor]:
 
 def stepper(agent: SAC, buf: dict[str, torch.Tensor]):
     def step() -> None:
-        i = torch.randint(BUFFER, (BATCH,))
+        i = torch.randint(BUFFER, (BATCH,) if agent.seeds == 1 else (agent.seeds, BATCH))
         agent.update(Batch(buf["obs"][i], buf["action"][i], buf["reward"][i],
                            buf["next_obs"][i], buf["done"][i]))
     return step
@@ -76,11 +82,11 @@ class CompiledLossSAC(SAC):
         return {}
 
 
-def profile(updates: int) -> None:
+def profile(updates: int, seeds: int = 1) -> None:
     from torch.profiler import ProfilerActivity
     from torch.profiler import profile as torch_profile
 
-    step = stepper(SAC(10, 2, SACConfig()), replay())
+    step = stepper(SAC(10, 2, SACConfig(), seeds=seeds), replay())
     for _ in range(30):
         step()
     faults0, start = resource.getrusage(resource.RUSAGE_SELF).ru_minflt, time.perf_counter()
@@ -102,6 +108,14 @@ def profile(updates: int) -> None:
           f"; aten::copy_ calls per update "
           f"{sum(e.count for e in events if e.key == 'aten::copy_') / updates:.0f}; all op calls "
           f"per update {sum(e.count for e in events if e.key.startswith('aten::')) / updates:.0f}")
+    if seeds > 1:
+        def share(key: str) -> float:
+            return 100 * sum(e.self_cpu_time_total for e in events if e.key == key) / total
+
+        seconds = matmul / updates / 1e6
+        print(f"{seeds} seeds: ReLU backward (aten::threshold_backward) {share('aten::threshold_backward'):.0f}%, "
+              f"aten::copy_ {share('aten::copy_'):.0f}% of op time; matmuls at "
+              f"{seeds * update_flops() / seconds / 1e9:.0f} GFLOP/s")
 
 
 def compare_compile(rounds: int = 4, steps: int = 100) -> None:
@@ -131,10 +145,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
+    parser.add_argument("--seeds", type=int, default=1, help="stacked seeds (the seed axis)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    profile(args.updates)
+    profile(args.updates, args.seeds)
     if args.compile:
         compare_compile()
     print(f"command: `python benchmarks/profile_sac.py {' '.join(sys.argv[1:])}`".rstrip())
