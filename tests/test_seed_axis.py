@@ -181,7 +181,7 @@ def assert_same_runs(together: Path, alone: Path, tolerance: float) -> None:
 ])
 def test_seeds_run_together_as_they_run_alone(tmp_path, make_dataset, variant):
     """Statistical equivalence, here exact up to the stacked matmuls' round-off: 60 updates
-    keep the seeds' trajectories within 1e-3 of each seed run alone (measured: 0 to 1e-6)."""
+    keep the seeds' trajectories within 1e-3 of each seed run alone."""
     source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
     config = TransferConfig(source=[str(source)], **variant, **TINY)
     results = run_transfer_seeds(config, [0, 3], [tmp_path / "g0", tmp_path / "g3"],
