@@ -47,6 +47,10 @@ class RobotCard:
                                  "torques (0 = none)", 0.0, min=0.0)
     payload_mass: float = spec("point-like mass held at the fingertip in kg (0 = none); a "
                                "link of arm1 weighs about 0.036 kg", 0.0, min=0.0)
+    obstacle: tuple[float, float, float] | None = spec(
+        "[x, y, radius] in m of a fixed post in the workspace that the links and the fingertip "
+        "collide with (a fixture across the arm's direct path, DARC's obstacle setting); "
+        "null = none", None, length=3)
 
     def validate(self) -> None:
         lo, hi = self.joint_range
@@ -57,9 +61,25 @@ class RobotCard:
             if not 0 < hi - lo <= 2 * math.pi:
                 raise ValueError("field 'base_range' must be increasing and at most 2 pi wide, "
                                  f"got {[lo, hi]}")
+        if self.obstacle is not None:
+            self._validate_obstacle()
         if not any(self.actuator_gains):
             raise ValueError("field 'actuator_gains' must leave at least one actuator working, "
                              f"got {list(self.actuator_gains)}")
+
+    def _validate_obstacle(self) -> None:
+        x, y, radius = self.obstacle
+        if radius <= 0:
+            raise ValueError(f"field 'obstacle' needs a radius > 0, got {radius}")
+        clearance = radius + self.link_radius
+        # the arm starts stretched along +x (within 0.1 rad); a post there would start inside it
+        along = min(max(x, 0.0), self.reach)
+        if math.hypot(x - along, y) < clearance + math.sin(0.1) * along:
+            raise ValueError(f"field 'obstacle' {[x, y, radius]} overlaps the arm's start pose "
+                             "along +x; move the post off the x axis")
+        if math.hypot(x, y) - radius >= self.reach + self.link_radius:
+            raise ValueError(f"field 'obstacle' {[x, y, radius]} lies beyond the arm's reach "
+                             f"({self.reach:g} m) and could never touch it")
 
     @property
     def reach(self) -> float:

@@ -58,6 +58,11 @@ def robot_mjcf(robot: RobotCard, cameras: bool = False) -> str:
                    f'rgba="0.5 0.5 0.5 1" size="{r!r}" type="sphere" '
                    f'mass="{robot.payload_mass!r}"/>')
     camera_xml = _camera_xml(a) if cameras else ""
+    obstacle = ""
+    if robot.obstacle is not None:  # contype 1 against the links' default conaffinity 1
+        x, y, radius = robot.obstacle
+        obstacle = (f'\n    <geom conaffinity="0" contype="1" fromto="{x!r} {y!r} 0 {x!r} {y!r} 0.03" '
+                    f'name="obstacle" rgba="0.4 0.4 0.4 1" size="{radius!r}" type="capsule"/>')
     visual = (f'\n  <visual><global offwidth="{MAX_IMAGE_SIZE}" offheight="{MAX_IMAGE_SIZE}"/>'
               '</visual>') if cameras else ""
     return f"""<mujoco model="reacher-{robot.name}">
@@ -73,7 +78,7 @@ def robot_mjcf(robot: RobotCard, cameras: bool = False) -> str:
     <geom conaffinity="0" fromto="{a} -{a} .01 {a} {a} .01" name="sideE" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
     <geom conaffinity="0" fromto="-{a} {a} .01 {a} {a} .01" name="sideN" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
     <geom conaffinity="0" fromto="-{a} -{a} .01 -{a} {a} .01" name="sideW" rgba="0.9 0.4 0.6 1" size=".02" type="capsule"/>
-    <geom conaffinity="0" contype="0" fromto="0 0 0 0 0 0.02" name="root" rgba="0.9 0.4 0.6 1" size="{r * 1.1!r}" type="cylinder"/>{camera_xml}
+    <geom conaffinity="0" contype="0" fromto="0 0 0 0 0 0.02" name="root" rgba="0.9 0.4 0.6 1" size="{r * 1.1!r}" type="cylinder"/>{obstacle}{camera_xml}
     <body name="body0" pos="0 0 .01">
       <geom fromto="0 0 0 {l0!r} 0 0" name="link0" rgba="0.0 0.4 0.6 1" size="{r!r}" type="capsule" density="{robot.density!r}"/>
       <joint axis="0 0 1" {base_limits}{friction} name="joint0" pos="0 0 0" type="hinge"/>
