@@ -7,7 +7,8 @@ policy) and, with ``--source-run``, of a trained source policy evaluated zero-sh
 asks for gaps where the zero-shot source policy scores at most 70.
 
     .venv/bin/python benchmarks/dynamics_gaps.py [--task euclid] [--source-run RUN ...]
-        [--sweep joint_range=0.0:2.9,-0.3:2.9 payload_mass=1,2,5 joint_friction=0.3,0.4]
+        [--sweep joint_range=0.0:2.9,-0.3:2.9 payload_mass=1,2,5 joint_friction=0.3,0.4
+                 obstacle=0.08:0.1:0.02,0.12:0.06:0.02] [--branches] [--score-against arm1]
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rc_offline.cards import RobotCard, load_robot, load_task  # noqa: E402
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references  # noqa: E402
-from rc_offline.envs.policies import make_policy  # noqa: E402
+from rc_offline.envs.policies import ExpertPolicy, make_policy, tuned_omega  # noqa: E402
 
 DEFAULT_SWEEP = ["joint_range=0.0:2.9,-0.3:2.9,0.3:2.9", "payload_mass=1.0,2.0,3.0,5.0",
                  "joint_friction=0.2,0.3,0.4", "actuator_gains=1.0:0.1,1.0:0.03,0.0:1.0,1.0:0.0"]
@@ -30,7 +31,8 @@ DEFAULT_SWEEP = ["joint_range=0.0:2.9,-0.3:2.9,0.3:2.9", "payload_mass=1.0,2.0,3
 def candidates(sweep: list[str]) -> dict[str, RobotCard]:
     arm1 = load_robot("arm1")
     out = {"arm1": arm1}
-    out |= {name: load_robot(name) for name in ("arm1-broken", "arm1-stop", "arm1-friction")}
+    out |= {name: load_robot(name) for name in ("arm1-broken", "arm1-stop", "arm1-friction",
+                                                   "arm1-obstacle")}
     for item in sweep:
         field, values = item.split("=")
         for text in values.split(","):
@@ -48,19 +50,35 @@ def main() -> None:
                         help="run directories of source policies (e.g. a recipe's source "
                              "baseline), scored zero-shot on every candidate")
     parser.add_argument("--sweep", nargs="*", default=DEFAULT_SWEEP)
+    parser.add_argument("--branches", action="store_true",
+                        help="also score arm1's expert with each elbow branch forced (minus, "
+                             "plus): which way of reaching a gap blocks, e.g. for an obstacle")
+    parser.add_argument("--score-against", default=None, metavar="ROBOT",
+                        help="normalise by this world's references (e.g. arm1: the gap's cost "
+                             "against the unobstructed arm) instead of each candidate's own")
     args = parser.parse_args()
     from rc_offline.transfer.single import load_policy
 
     task = load_task(args.task)
     proxy = make_policy("expert", "arm1", task)
+    experts = {"arm1 expert": proxy}
+    if args.branches:
+        omega = tuned_omega(load_robot("arm1"), task)
+        experts |= {f"expert {sign}": ExpertPolicy("arm1", omega, any_branch=True,
+                                                   minus_share=share)
+                    for sign, share in (("-", 1.0), ("+", 0.0))}
     policies = [ActorPolicy(load_policy(run).act) for run in args.source_run]
-    print(f"task {task.name}; score = 100 (R - floor) / (R_ref - floor)")
-    print(f"{'world':34s} {'R_ref':>7s} {'random':>7s} {'zero':>7s}  {'arm1 expert':>11s}"
+    against = f"{args.score_against}'s" if args.score_against else "each world's own"
+    print(f"task {task.name}; score = 100 (R - floor) / (R_ref - floor), {against} references")
+    print(f"{'world':34s} {'R_ref':>7s} {'random':>7s} {'zero':>7s}"
+          + "".join(f"  {name:>11s}" for name in experts)
           + "".join(f"  {'source ' + str(i):>9s}" for i in range(len(policies))))
+    fixed = references(args.score_against, task) if args.score_against else None
     for name, robot in candidates(args.sweep).items():
-        refs = references(robot, task)
+        refs = fixed or references(robot, task)
         row = f"{name:34s} {refs.expert:7.2f} {refs.random:7.2f} {refs.zero:7.2f}"
-        row += f"  {refs.score(evaluate(proxy, robot, task).mean_return):11.1f}"
+        for expert in experts.values():
+            row += f"  {refs.score(evaluate(expert, robot, task).mean_return):11.1f}"
         for policy in policies:
             row += f"  {refs.score(evaluate(policy, robot, task).mean_return):9.1f}"
         print(row, flush=True)

@@ -1,6 +1,7 @@
 """Store a world's reference return from a long SAC run (as D4RL stores its reference scores).
 
-For worlds whose model-based expert does not apply (an under-actuated arm), the 100-point
+For worlds whose model-based expert does not apply (an under-actuated arm, or a post in the
+workspace that its straight-line joint-space reaches run into), the 100-point
 return of the normalised score is the best evaluation return of a long target-only SAC run on
 that world (the fixed evaluation set is deterministic, so that policy really achieves it).
 This reads the finished run directory and writes its entry into ``cards/references.yaml``
@@ -54,7 +55,8 @@ def main() -> None:
         "task_fingerprint": card_fingerprint(task),
     }
     header = ("# Reference returns (the 100 of the normalised score) of worlds whose model-based\n"
-              "# expert does not apply: the best evaluation return of a long target-only SAC run\n"
+              "# expert does not apply (an under-actuated arm, a post it steers into): the best\n"
+              "# evaluation return of a long target-only SAC run\n"
               "# on that world, with the command that produced it. Written by\n"
               "# benchmarks/store_reference.py; an entry holds only for the card fingerprints.\n")
     REFERENCES_FILE.write_text(header + yaml.safe_dump(entries, sort_keys=True, width=200))

@@ -1,5 +1,6 @@
 # Reference returns (the 100 of the normalised score) of worlds whose model-based
-# expert does not apply: the best evaluation return of a long target-only SAC run
+# expert does not apply (an under-actuated arm, a post it steers into): the best
+# evaluation return of a long target-only SAC run
 # on that world, with the command that produced it. Written by
 # benchmarks/store_reference.py; an entry holds only for the card fingerprints.
 arm1-broken/euclid:

@@ -26,11 +26,14 @@ from rc_offline.compensation.diagnostics import (
 from rc_offline.envs import evaluation
 from rc_offline.envs.evaluation import evaluate, references
 from rc_offline.envs.mjcf import build_model, robot_mjcf
-from rc_offline.envs.policies import ExpertPolicy, RandomPolicy, ZeroPolicy
+from rc_offline.envs.policies import ExpertPolicy, RandomPolicy, ZeroPolicy, tuned_omega
 from rc_offline.envs.world import ReacherWorld
 from rc_offline.errors import RcOfflineError
 
-NEW_ROBOTS = ["arm1-broken", "arm1-stop", "arm1-friction"]
+NEW_ROBOTS = ["arm1-broken", "arm1-stop", "arm1-friction", "arm1-obstacle"]
+# gaps that change most transitions of a random policy near the start pose (the post of
+# arm1-obstacle changes only those that touch it: its own test below)
+WHOLE_WORKSPACE_GAPS = ["arm1-broken", "arm1-stop", "arm1-friction"]
 
 
 @pytest.mark.parametrize("robot", NEW_ROBOTS)
@@ -49,6 +52,10 @@ def test_new_cards_compile_and_differ_from_arm1(robot):
     ("joint_friction", -0.1, "field 'joint_friction' must be >= 0.0"),
     ("base_range", [1.0, -1.0], "field 'base_range' must be increasing"),
     ("base_range", [-4.0, 4.0], "at most 2 pi wide"),
+    ("obstacle", [0.08, 0.1], "must have 3 entries"),
+    ("obstacle", [0.08, 0.1, 0.0], "needs a radius > 0"),
+    ("obstacle", [0.12, 0.01, 0.02], "overlaps the arm's start pose"),
+    ("obstacle", [0.3, 0.3, 0.02], "beyond the arm's reach"),
 ])
 def test_bad_new_card_fields_get_one_line(tmp_path, field, value, needle):
     data = yaml.safe_load((evaluation.CARDS_DIR / "robots" / "arm1.yaml").read_text())
@@ -104,20 +111,46 @@ def test_elbow_stop_holds():
 def test_reference_beats_both_trivial_policies(robot, task):
     refs = references(robot, task, 20)
     assert refs.expert > refs.random and refs.expert > refs.zero
-    if load_robot(robot).fully_actuated:
+    card = load_robot(robot)
+    if card.fully_actuated and card.obstacle is None:
         assert refs.reference == "model-based expert"
 
 
-def test_broken_world_uses_its_stored_reference():
+@pytest.mark.parametrize("task_name", ["euclid", "manhattan"])
+def test_broken_world_uses_its_stored_reference(task_name):
     """The under-actuated world is scored against its stored long SAC run, which beats the
     model-based expert that cannot drive a passive base."""
-    robot, task = load_robot("arm1-broken"), load_task("euclid")
+    robot, task = load_robot("arm1-broken"), load_task(task_name)
     refs = references(robot, task)
     assert refs.reference.startswith("stored: rc-offline transfer --baseline target")
     expert = evaluate(ExpertPolicy(robot), robot, task).mean_return
     assert refs.expert > expert
     assert refs.expert > max(evaluate(RandomPolicy(), robot, task).mean_return,
                              evaluate(ZeroPolicy(), robot, task).mean_return)
+
+
+def test_obstacle_blocks_one_elbow_branch_and_the_reference_plans_round_it():
+    """The post stops the expert's minus-branch reaches and not its plus-branch ones; the
+    100 of the score is the expert that picks its branch (and gain) per episode."""
+    robot, task = load_robot("arm1-obstacle"), load_task("euclid")
+    refs = references(robot, task)
+    assert refs.reference == "model-based expert, elbow branch planned per episode"
+    omega = tuned_omega(robot, task)
+
+    def branch_score(minus_share: float) -> float:
+        expert = ExpertPolicy(robot, omega, any_branch=True, minus_share=minus_share)
+        return refs.score(evaluate(expert, robot, task).mean_return)
+
+    assert branch_score(1.0) < 50 and branch_score(0.0) > 90
+    # planning round the post costs little against the unobstructed arm
+    assert refs.expert > references("arm1", task).expert - 0.5
+
+
+def test_card_fields_added_later_keep_older_fingerprints():
+    robot = load_robot("arm1-broken")
+    assert evaluation.card_fingerprint(robot) == "4f51dfd5a85867e1"  # stored in 2026-12
+    moved = dataclasses.replace(robot, obstacle=(0.03, 0.08, 0.025))
+    assert evaluation.card_fingerprint(moved) != evaluation.card_fingerprint(robot)
 
 
 def test_stored_reference_is_ignored_when_the_card_changed():
@@ -143,11 +176,44 @@ def test_feasibility_replay_is_exact_in_the_same_world():
     assert np.percentile(gap, 99) < 1e-3
 
 
-@pytest.mark.parametrize("robot", NEW_ROBOTS)
+@pytest.mark.parametrize("robot", WHOLE_WORKSPACE_GAPS)
 def test_feasibility_replay_finds_the_gap_of_each_new_pair(robot):
     obs, act, nxt = _source_transitions()
     gap = feasibility_gap(load_robot(robot), obs, act, nxt)
     assert (gap > FEASIBLE_GAP).mean() > 0.3, f"{robot}: median gap {np.median(gap):.2e}"
+
+
+def _push_base(robot: str, steps: int = 60) -> np.ndarray:
+    """Observations of the base driven counter-clockwise at full torque, elbow held straight."""
+    world = ReacherWorld(robot, "euclid")
+    obs, _ = world.reset(seed=0)
+    out = [obs]
+    for _ in range(steps):
+        out.append(world.step(np.array([1.0, 0.0]))[0])
+    return np.stack(out)
+
+
+def test_obstacle_stops_the_links_at_the_post():
+    x, y, radius = load_robot("arm1-obstacle").obstacle
+    post_angle = np.arctan2(y, x)
+    free, blocked = _push_base("arm1"), _push_base("arm1-obstacle")
+    base = lambda obs: np.unwrap(np.arctan2(obs[:, 2], obs[:, 0]))  # noqa: E731
+    assert base(free).max() > post_angle + 1.0  # arm1 swings past where the post stands
+    # the straight arm touches the post a few degrees before the post's own angle
+    assert base(blocked).max() < post_angle
+    assert base(blocked)[-1] > post_angle - 0.5  # pressed against it, not stopped early
+
+
+def test_feasibility_replay_finds_the_transitions_through_the_post():
+    """Source transitions that sweep a link through the post are infeasible on arm1-obstacle;
+    the ones before the arm reaches it are reproduced exactly."""
+    obs = _push_base("arm1")
+    act = np.tile([1.0, 0.0], (len(obs) - 1, 1))
+    gap = feasibility_gap(load_robot("arm1-obstacle"), obs[:-1], act, obs[1:])
+    post_angle = np.arctan2(0.1, 0.08)
+    base = np.unwrap(np.arctan2(obs[:-1, 2], obs[:-1, 0]))
+    assert np.all(gap[base < post_angle - 0.6] < FEASIBLE_GAP)
+    assert (gap > FEASIBLE_GAP).sum() >= 3
 
 
 def test_rank_correlation():

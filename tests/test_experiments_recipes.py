@@ -16,9 +16,11 @@ from rc_offline.experiments.recipes import (
 )
 
 SPEC_IDS = ["h1", "h2", "v1", "v10", "v2", "v3", "v4", "v5a", "v5b", "v6", "v7", "v8", "v9"]
-GAPS = {"broken": "arm1-broken", "friction": "arm1-friction", "stop": "arm1-stop"}
+GAPS = {"broken": "arm1-broken", "friction": "arm1-friction", "obstacle": "arm1-obstacle",
+        "stop": "arm1-stop"}
 DYN_IDS = [f"dyn-{g}{t}" for g in GAPS for t in ("", "-task")]
-BUDGET_IDS = [f"budget-{r}" for r in ("dyn-broken", "dyn-friction", "dyn-stop", "v1", "v5a")]
+BUDGET_IDS = [f"budget-{r}" for r in ("dyn-broken", "dyn-friction", "dyn-obstacle", "dyn-stop",
+                                             "v1", "v5a")]
 ABLATION_IDS = ["ablation-dyn-stop", "ablation-dyn-stop-any-branch"]
 
 GOOD = {
@@ -74,7 +76,7 @@ def test_dynamics_gap_recipes_follow_the_convention(name):
     convention = {f"{vid}_low_r_algo", f"{vid}_low_r_no_dyn", f"{vid}_low_r_online",
                   f"{vid}_low_r_online_no_dyn", "target", "target_high_r", "source"}
     # the stop and broken recipes ship learner changes, so they also carry DARC's setting
-    plain = {f"{vid}_low_r_plain"} if name.startswith(("dyn-stop", "dyn-broken")) else set()
+    plain = {f"{vid}_low_r_plain"} if name.startswith(("dyn-stop", "dyn-broken", "dyn-obstacle")) else set()
     assert convention | plain == set(loaded.configs)
     algo = loaded.configs[f"{vid}_low_r_algo"]
     gap = name.split("-")[1]

@@ -16,7 +16,14 @@ import numpy as np
 
 from rc_offline.cards import CARDS_DIR, RobotCard, TaskCard, card_dict, load_robot, load_task
 from rc_offline.config import read_yaml
-from rc_offline.envs.policies import Policy, RandomPolicy, ZeroPolicy, make_policy
+from rc_offline.envs.policies import (
+    EXPERT_OMEGAS,
+    ExpertPolicy,
+    Policy,
+    RandomPolicy,
+    ZeroPolicy,
+    make_policy,
+)
 from rc_offline.envs.tasks import distance
 from rc_offline.envs.world import BatchedWorlds
 
@@ -39,6 +46,16 @@ class EvalResult:
 def evaluate(policy: Policy, robot: str | RobotCard, task: str | TaskCard,
              episodes: int = EVAL_EPISODES) -> EvalResult:
     """Mean undiscounted return and success rate of ``policy`` on the fixed evaluation set."""
+    task = load_task(task)
+    returns, final = episode_returns(policy, robot, task, episodes)
+    return EvalResult(float(returns.mean()), float(returns.std()),
+                      float((final <= task.success_threshold).mean()), float(final.mean()),
+                      episodes)
+
+
+def episode_returns(policy: Policy, robot: str | RobotCard, task: str | TaskCard,
+                    episodes: int = EVAL_EPISODES) -> tuple[np.ndarray, np.ndarray]:
+    """Per-episode returns and final distances of ``policy`` on the fixed evaluation set."""
     robot, task = load_robot(robot), load_task(task)
     worlds = BatchedWorlds(robot, task, episodes)
     obs = worlds.reset(np.arange(EVAL_SEED, EVAL_SEED + episodes))
@@ -47,10 +64,19 @@ def evaluate(policy: Policy, robot: str | RobotCard, task: str | TaskCard,
     for _ in range(worlds.episode_steps):
         obs, reward, _, _ = worlds.step(np.clip(policy.act(obs), -1.0, 1.0))
         returns += reward
-    final = distance(task, obs)
-    return EvalResult(float(returns.mean()), float(returns.std()),
-                      float((final <= task.success_threshold).mean()), float(final.mean()),
-                      episodes)
+    return returns, distance(task, obs)
+
+
+def planned_expert_return(robot: RobotCard, task: TaskCard, episodes: int) -> float:
+    """The model-based expert that plans its reach: per evaluation episode, the best of the
+    expert's runs over its elbow branches (the nearer one, minus, plus) and its gains. Its
+    reaches are straight lines in joint space, which a post in the workspace blocks on one
+    branch and not the other, and a slower reach can slide round it; simulating each choice
+    and keeping the best is what a planner would do."""
+    choices = [ExpertPolicy(robot, omega, any_branch=share is not None, minus_share=share or 0.0)
+               for omega in EXPERT_OMEGAS for share in (None, 1.0, 0.0)]
+    return float(np.max([episode_returns(p, robot, task, episodes)[0] for p in choices],
+                        axis=0).mean())
 
 
 @dataclass(frozen=True)
@@ -77,11 +103,16 @@ def _references(robot: RobotCard, task: TaskCard, episodes: int) -> References:
     def ret(policy: Policy) -> float:
         return evaluate(policy, robot, task, episodes).mean_return
 
-    stored = stored_reference(robot, task, episodes)
-    if stored is not None:
-        expert, reference = stored["return"], f"stored: {stored['command']}"
+    if robot.obstacle is not None:
+        expert, reference = (planned_expert_return(robot, task, episodes),
+                             "model-based expert, elbow branch planned per episode")
     else:
         expert, reference = ret(make_policy("expert", robot, task)), "model-based expert"
+    # the better of the two: a long SAC run beats an expert that cannot drive a passive joint
+    # or steer round a post; where the expert plans well it stays the 100
+    stored = stored_reference(robot, task, episodes)
+    if stored is not None and stored["return"] > expert:
+        expert, reference = stored["return"], f"stored: {stored['command']}"
     return References(expert=expert, random=ret(RandomPolicy()), zero=ret(ZeroPolicy()),
                       reference=reference)
 
@@ -89,10 +120,17 @@ def _references(robot: RobotCard, task: TaskCard, episodes: int) -> References:
 REFERENCES_FILE = CARDS_DIR / "references.yaml"
 
 
+# Card fields added after references were stored: left out of the fingerprint while at their
+# default, so a card that does not use them keeps its stored reference.
+_LATER_FIELDS = {"obstacle": None}
+
+
 def card_fingerprint(card: RobotCard | TaskCard) -> str:
     """A short hash of a card's fields: a stored reference holds only for the card it was
     measured on."""
-    return hashlib.sha256(json.dumps(card_dict(card), sort_keys=True).encode()).hexdigest()[:16]
+    fields = {k: v for k, v in card_dict(card).items()
+              if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:16]
 
 
 @functools.cache

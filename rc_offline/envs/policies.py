@@ -7,6 +7,7 @@ another: that loss is the dynamics gap the project closes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from typing import Protocol
@@ -70,7 +71,9 @@ class ComputedTorque:
     """
 
     def __init__(self, robot: RobotCard):
-        self.model = build_model(robot)
+        # the arm's own dynamics: a post in the workspace is not part of the robot, and its
+        # contacts would enter mj_inverse as if the arm could push off it
+        self.model = build_model(dataclasses.replace(robot, obstacle=None))
         self.data = mujoco.MjData(self.model)
         gear = self.model.actuator_gear[:2, 0]
         # a broken actuator (gear 0) cannot be commanded: its joint gets no torque

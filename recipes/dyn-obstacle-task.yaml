@@ -1,0 +1,28 @@
+# dyn-obstacle-task: Dynamics gap (obstacle) and task gap: arm1/euclid -> arm1-obstacle/manhattan
+# Run: rc-offline run recipes/dyn-obstacle-task.yaml [--seeds 5] [--jobs 2]; report: rc-offline report runs/
+id: dyn-obstacle-task
+title: "Dynamics gap (obstacle) and task gap: arm1/euclid -> arm1-obstacle/manhattan"
+description: >
+  Source arm1 on Task 1 (euclid); target arm1-obstacle on Task 2 (manhattan). The robot gap is a fixture: a post of 2 cm radius at (0.08, 0.10) m that the target's links and fingertip collide with, placed by measurement (benchmarks/dynamics_gaps.py) across the path of the elbow-minus reaches to the upper front goals, so that the zero-shot source policy loses clearly (issue 11); it is DARC's obstacle setting. The source demonstrators reach with either elbow branch, the minus one in 65% of episodes (mixed-minus-branch, the data of dyn-stop), which for the upper front goals of euclid holds a way round the post in the minority; towards the back-half goals of manhattan it is the plus-branch reaches that meet the post (arm1's expert, either branch forced, on arm1-obstacle/manhattan: minus 84.8, plus -3.5 normalised to arm1's), so there the habit is the feasible way. The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3). Both delta_r_dynamics and delta_r_task are active.
+algorithm: single
+sources:
+  - {robot: arm1, task: euclid, policy: mixed-minus-branch, episodes: 1000, seed: 0}  # either elbow branch, mostly the infeasible one
+targets:
+  - {robot: arm1-obstacle, task: manhattan}
+budgets:
+  low_r: 1000     # 20 episodes of 50 steps
+  high_r: 10000   # "one-to-one": as many target steps as learner updates
+config:
+  updates: 10000
+  bc_feasibility: true   # BC weighted by the classifiers' feasibility odds
+  classifier_noise: 0.3  # DARC's 1.0 hides the branch-deciding transitions
+seeds: 5
+variants:
+  dyn_obstacle_task_low_r_algo: {budget: low_r}
+  dyn_obstacle_task_low_r_plain: {budget: low_r, bc_feasibility: false, classifier_noise: 1.0}  # ablation: DARC's noise, unweighted BC
+  dyn_obstacle_task_low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no delta_r_dynamics
+  dyn_obstacle_task_low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
+  dyn_obstacle_task_low_r_online_no_dyn: {budget: low_r, source_online: true, dynamics_compensation: false}
+  target: {baseline: target, budget: low_r}      # SAC on the target only
+  target_high_r: {baseline: target, budget: high_r, updates: high_r}
+  source: {baseline: source}     # source data, uncompensated, zero-shot
