@@ -54,11 +54,12 @@ def main() -> None:
         "robot_fingerprint": card_fingerprint(robot),
         "task_fingerprint": card_fingerprint(task),
     }
-    header = ("# Reference returns (the 100 of the normalised score) of worlds whose model-based\n"
-              "# expert does not apply (an under-actuated arm, a post it steers into): the best\n"
-              "# evaluation return of a long target-only SAC run\n"
-              "# on that world, with the command that produced it. Written by\n"
-              "# benchmarks/store_reference.py; an entry holds only for the card fingerprints.\n")
+    header = ("# Reference returns of worlds where the model-based expert may fall short of\n"
+              "# near-optimal (an under-actuated arm, a post in the workspace): the best evaluation\n"
+              "# return of a long target-only SAC run on that world, with the command that\n"
+              "# produced it. The 100 of the normalised score is the better of this and the\n"
+              "# expert. Written by benchmarks/store_reference.py; an entry holds only for the\n"
+              "# card fingerprints.\n")
     REFERENCES_FILE.write_text(header + yaml.safe_dump(entries, sort_keys=True, width=200))
     print(f"{robot.name}/{task.name}: reference return {best['eval_return']:.4f} "
           f"(updates {int(best['updates'])}) -> {REFERENCES_FILE}")

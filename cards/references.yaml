@@ -1,8 +1,9 @@
-# Reference returns (the 100 of the normalised score) of worlds whose model-based
-# expert does not apply (an under-actuated arm, a post it steers into): the best
-# evaluation return of a long target-only SAC run
-# on that world, with the command that produced it. Written by
-# benchmarks/store_reference.py; an entry holds only for the card fingerprints.
+# Reference returns of worlds where the model-based expert may fall short of
+# near-optimal (an under-actuated arm, a post in the workspace): the best evaluation
+# return of a long target-only SAC run on that world, with the command that
+# produced it. The 100 of the normalised score is the better of this and the
+# expert. Written by benchmarks/store_reference.py; an entry holds only for the
+# card fingerprints.
 arm1-broken/euclid:
   at_updates: 25000
   command: rc-offline transfer --baseline target --robot arm1-broken --task euclid --budget 30k --updates 30000 --eval-every 5000 --seed 0
@@ -22,4 +23,24 @@ arm1-broken/manhattan:
   machine: 2-vCPU Intel Xeon (fifth session), 1 torch thread
   return: -9.4803
   robot_fingerprint: 4f51dfd5a85867e1
+  task_fingerprint: 7602bce30a92da9a
+arm1-obstacle/euclid:
+  at_updates: 30000
+  command: rc-offline transfer --baseline target --robot arm1-obstacle --task euclid --budget 30k --updates 30000 --eval-every 5000 --seed 0
+  date: '2026-12-16'
+  episodes: 50
+  final_return: -1.8745
+  machine: 2-vCPU Intel Xeon (eighth session), 1 torch thread, other runs sharing the cores
+  return: -1.8745
+  robot_fingerprint: e623f9cb3917d461
+  task_fingerprint: 96ce38891fab5553
+arm1-obstacle/manhattan:
+  at_updates: 30000
+  command: rc-offline transfer --baseline target --robot arm1-obstacle --task manhattan --budget 30k --updates 30000 --eval-every 5000 --seed 0
+  date: '2026-12-16'
+  episodes: 50
+  final_return: -3.8507
+  machine: 2-vCPU Intel Xeon (eighth session), 1 torch thread, other runs sharing the cores
+  return: -3.8507
+  robot_fingerprint: e623f9cb3917d461
   task_fingerprint: 7602bce30a92da9a
