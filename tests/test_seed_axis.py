@@ -4,7 +4,10 @@ if it ran alone. Real learners, real MuJoCo worlds and real LeRobot datasets, ti
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -310,6 +313,31 @@ def test_runner_groups_the_seeds_of_a_variant(tmp_path):
     finally:
         for job in jobs:
             runner.release_lock(job.spec.out_dir)
+
+
+def test_thread_share_leaves_the_cores_others_keep_busy(tmp_path):
+    cores = os.cpu_count() or 1
+    assert runner.thread_share(1, 5) == cores
+    assert runner.thread_share(2, 5) == max(1, cores // 2)
+    assert runner.thread_share(1, 5, busy=0.4) == cores  # a blip is not a neighbour
+    assert runner.thread_share(1, 5, busy=float(cores)) == 1
+    loaded = tiny_recipe(tmp_path, seeds=5)
+    jobs = planned(loaded, tmp_path)
+    try:
+        assert {g.threads for g in runner.group_jobs(jobs, None, 1, busy=float(cores))} == {1}
+    finally:
+        for job in jobs:
+            runner.release_lock(job.spec.out_dir)
+
+
+def test_busy_cores_sees_a_spinning_neighbour():
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        assert runner.busy_cores(0.5) >= 0.7
+    finally:
+        spinner.kill()
+        spinner.wait()
 
 
 def test_run_puts_a_variants_seeds_in_one_process(tmp_path, monkeypatch):

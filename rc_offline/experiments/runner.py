@@ -323,14 +323,43 @@ def group_args(group: JobGroup) -> list[str]:
             str(first.out_dir.parent), "--quiet"]
 
 
+def busy_cores(interval: float = 0.3) -> float:
+    """How many cores other processes keep busy now: the machine's non-idle CPU time over
+    ``interval`` seconds (``/proc/stat``), in cores; 0.0 where that cannot be read."""
+    def sample() -> tuple[int, int]:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        return sum(fields[:8]), idle
+
+    try:
+        total0, idle0 = sample()
+        time.sleep(interval)
+        total1, idle1 = sample()
+    except (OSError, ValueError, IndexError):
+        return 0.0
+    elapsed = total1 - total0
+    if elapsed <= 0:
+        return 0.0
+    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / elapsed)
+
+
+def thread_share(jobs: int, processes: int, busy: float = 0.0) -> int:
+    """Torch threads for each of ``min(jobs, processes)`` concurrent processes: the free
+    cores split evenly, a core counted as taken when others keep it at least half busy."""
+    free = (os.cpu_count() or 1) - math.floor(busy + 0.5)
+    return max(1, free // max(1, min(jobs, processes)))
+
+
 def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int,
-               threads: int | None = None) -> list[JobGroup]:
+               threads: int | None = None, busy: float = 0.0) -> list[JobGroup]:
     """Put the runs of one variant (same mode, same config) into processes of
     ``seeds_per_process`` seeds. None: as many as keep ``jobs`` processes busy (all seeds of
     a variant when there are at least ``jobs`` variants). Each process gets its share of the
-    cores as threads: a stacked update is large enough to use a second thread (measured in
-    docs/BENCHMARKS.md), a single run's is not (one thread, as before). ``threads`` sets
-    the threads of every process instead."""
+    free cores as threads (``busy``: cores other processes keep busy, counted when at least
+    half busy): a stacked update is large enough to use a second thread (measured in
+    docs/BENCHMARKS.md), a single run's is not (one thread, as before), and two threads
+    beside a busy neighbour collapse. ``threads`` sets the threads of every process
+    instead."""
     buckets: dict[tuple, list[Job]] = {}
     for job in todo:
         key = (str(job.spec.out_dir.parent), job.mode)
@@ -345,7 +374,7 @@ def group_jobs(todo: list[Job], seeds_per_process: int | None, jobs: int,
             size = -(-len(bucket) // processes)
         for i in range(0, len(bucket), size):
             groups.append(JobGroup(bucket[i:i + size]))
-    share = max(1, (os.cpu_count() or 1) // max(1, min(jobs, len(groups))))
+    share = thread_share(jobs, len(groups), busy)
     for group in groups:
         group.threads = threads or (share if len(group.jobs) > 1 else 1)
     return groups
@@ -540,7 +569,13 @@ def _plan_line(specs: list[RunSpec], counts: dict[str, int]) -> str:
 
 def _execute(todo: list[Job], jobs: int, log: Log, seeds_per_process: int | None = None,
              threads: int | None = None) -> list[RunResult]:
-    groups = group_jobs(todo, seeds_per_process, jobs, threads)
+    busy = busy_cores() if threads is None and seeds_per_process != 1 else 0.0
+    groups = group_jobs(todo, seeds_per_process, jobs, threads, busy)
+    if any(len(g.jobs) > 1 for g in groups) and threads is None:
+        chosen, idle = (thread_share(jobs, len(groups), b) for b in (busy, 0.0))
+        if chosen < idle:
+            log(f"other processes keep {busy:.1f} of {os.cpu_count()} cores busy: {chosen} "
+                f"torch thread(s) per process instead of {idle} (--threads N to choose)")
     pending, running, results = deque(groups), [], []
     # a process finishing k runs at once: ETA slots are runs, jobs processes of k each
     per_process = max((len(g.jobs) for g in groups), default=1)
