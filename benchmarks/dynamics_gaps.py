@@ -22,7 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rc_offline.cards import RobotCard, load_robot, load_task  # noqa: E402
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references  # noqa: E402
-from rc_offline.envs.policies import ExpertPolicy, make_policy, tuned_omega  # noqa: E402
+from rc_offline.envs.policies import (  # noqa: E402
+    forced_branch_experts,
+    make_policy,
+    tuned_omega,
+)
 
 DEFAULT_SWEEP = ["joint_range=0.0:2.9,-0.3:2.9,0.3:2.9", "payload_mass=1.0,2.0,3.0,5.0",
                  "joint_friction=0.2,0.3,0.4", "actuator_gains=1.0:0.1,1.0:0.03,0.0:1.0,1.0:0.0"]
@@ -64,9 +68,8 @@ def main() -> None:
     experts = {"arm1 expert": proxy}
     if args.branches:
         omega = tuned_omega(load_robot("arm1"), task)
-        experts |= {f"expert {sign}": ExpertPolicy("arm1", omega, any_branch=True,
-                                                   minus_share=share)
-                    for sign, share in (("-", 1.0), ("+", 0.0))}
+        experts |= dict(zip(("expert -", "expert +"), forced_branch_experts("arm1", omega),
+                            strict=True))
     policies = [ActorPolicy(load_policy(run).act) for run in args.source_run]
     against = f"{args.score_against}'s" if args.score_against else "each world's own"
     print(f"task {task.name}; score = 100 (R - floor) / (R_ref - floor), {against} references")

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rc_offline.cards import load_robot, load_task  # noqa: E402
 from rc_offline.envs.evaluation import ActorPolicy, episode_returns, references  # noqa: E402
-from rc_offline.envs.policies import ExpertPolicy, tuned_omega  # noqa: E402
+from rc_offline.envs.policies import forced_branch_experts, tuned_omega  # noqa: E402
 
 
 def main() -> None:
@@ -40,9 +40,8 @@ def main() -> None:
     robot, task = load_robot(args.robot), load_task(args.task)
     refs = references(robot, task)
     omega = tuned_omega(robot, task)
-    minus, plus = (episode_returns(ExpertPolicy(robot, omega, any_branch=True,
-                                                minus_share=share), robot, task)[0]
-                   for share in (1.0, 0.0))
+    minus, plus = (episode_returns(expert, robot, task)[0]
+                   for expert in forced_branch_experts(robot, omega))
     blocked = plus - minus > args.margin
 
     def row(name: str, returns: np.ndarray, note: str = "") -> str:

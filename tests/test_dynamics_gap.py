@@ -183,6 +183,10 @@ def test_feasibility_replay_finds_the_gap_of_each_new_pair(robot):
     assert (gap > FEASIBLE_GAP).mean() > 0.3, f"{robot}: median gap {np.median(gap):.2e}"
 
 
+def _base_angle(obs: np.ndarray) -> np.ndarray:
+    return np.unwrap(np.arctan2(obs[:, 2], obs[:, 0]))
+
+
 def _push_base(robot: str, steps: int = 60) -> np.ndarray:
     """Observations of the base driven counter-clockwise at full torque, elbow held straight."""
     world = ReacherWorld(robot, "euclid")
@@ -197,11 +201,10 @@ def test_obstacle_stops_the_links_at_the_post():
     x, y, radius = load_robot("arm1-obstacle").obstacle
     post_angle = np.arctan2(y, x)
     free, blocked = _push_base("arm1"), _push_base("arm1-obstacle")
-    base = lambda obs: np.unwrap(np.arctan2(obs[:, 2], obs[:, 0]))  # noqa: E731
-    assert base(free).max() > post_angle + 1.0  # arm1 swings past where the post stands
+    assert _base_angle(free).max() > post_angle + 1.0  # arm1 swings past where the post stands
     # the straight arm touches the post a few degrees before the post's own angle
-    assert base(blocked).max() < post_angle
-    assert base(blocked)[-1] > post_angle - 0.5  # pressed against it, not stopped early
+    assert _base_angle(blocked).max() < post_angle
+    assert _base_angle(blocked)[-1] > post_angle - 0.5  # pressed against it, not stopped early
 
 
 def test_feasibility_replay_finds_the_transitions_through_the_post():
@@ -211,7 +214,7 @@ def test_feasibility_replay_finds_the_transitions_through_the_post():
     act = np.tile([1.0, 0.0], (len(obs) - 1, 1))
     gap = feasibility_gap(load_robot("arm1-obstacle"), obs[:-1], act, obs[1:])
     post_angle = np.arctan2(0.1, 0.08)
-    base = np.unwrap(np.arctan2(obs[:-1, 2], obs[:-1, 0]))
+    base = _base_angle(obs[:-1])
     assert np.all(gap[base < post_angle - 0.6] < FEASIBLE_GAP)
     assert (gap > FEASIBLE_GAP).sum() >= 3
 

@@ -65,9 +65,6 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers, nn.Linear(in_dim, out_dim))
 
 
-Transitions = tuple[Any, Any, Any]  # (obs, action, next_obs)
-
-
 class DomainClassifiers:
     """q_sa and q_sas of K seeds (stacked, as SAC's networks), their training step and the
     dynamics reward correction. Methods take ``seed`` (default 0, the only one for K = 1);

@@ -22,6 +22,7 @@ from rc_offline.envs.policies import (
     Policy,
     RandomPolicy,
     ZeroPolicy,
+    forced_branch_experts,
     make_policy,
 )
 from rc_offline.envs.tasks import distance
@@ -73,8 +74,8 @@ def planned_expert_return(robot: RobotCard, task: TaskCard, episodes: int) -> fl
     reaches are straight lines in joint space, which a post in the workspace blocks on one
     branch and not the other, and a slower reach can slide round it; simulating each choice
     and keeping the best is what a planner would do."""
-    choices = [ExpertPolicy(robot, omega, any_branch=share is not None, minus_share=share or 0.0)
-               for omega in EXPERT_OMEGAS for share in (None, 1.0, 0.0)]
+    choices = [policy for omega in EXPERT_OMEGAS
+               for policy in (ExpertPolicy(robot, omega), *forced_branch_experts(robot, omega))]
     return float(np.max([episode_returns(p, robot, task, episodes)[0] for p in choices],
                         axis=0).mean())
 

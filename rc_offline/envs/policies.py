@@ -161,6 +161,13 @@ class ExpertPolicy:
         return self.ct.controls(q, qd, qdd)
 
 
+def forced_branch_experts(robot: str | RobotCard, omega: float) -> tuple[ExpertPolicy,
+                                                                         ExpertPolicy]:
+    """The expert with its elbow branch forced in every episode: (minus, plus)."""
+    return tuple(ExpertPolicy(robot, omega, any_branch=True, minus_share=share)
+                 for share in (1.0, 0.0))
+
+
 class NoisyExpertPolicy:
     """The expert with Gaussian action noise: medium-quality data."""
 

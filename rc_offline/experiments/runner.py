@@ -569,10 +569,12 @@ def _plan_line(specs: list[RunSpec], counts: dict[str, int]) -> str:
 
 def _execute(todo: list[Job], jobs: int, log: Log, seeds_per_process: int | None = None,
              threads: int | None = None) -> list[RunResult]:
-    busy = busy_cores() if threads is None and seeds_per_process != 1 else 0.0
-    groups = group_jobs(todo, seeds_per_process, jobs, threads, busy)
-    if any(len(g.jobs) > 1 for g in groups) and threads is None:
-        chosen, idle = (thread_share(jobs, len(groups), b) for b in (busy, 0.0))
+    groups = group_jobs(todo, seeds_per_process, jobs, threads)
+    idle = max((g.threads for g in groups), default=1)
+    if threads is None and idle > 1:  # only then can others' load change the choice
+        busy = busy_cores()
+        groups = group_jobs(todo, seeds_per_process, jobs, threads, busy)
+        chosen = max(g.threads for g in groups)
         if chosen < idle:
             log(f"other processes keep {busy:.1f} of {os.cpu_count()} cores busy: {chosen} "
                 f"torch thread(s) per process instead of {idle} (--threads N to choose)")
