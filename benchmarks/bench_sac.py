@@ -16,6 +16,10 @@ update); both learners in this script run at ~0 (figures in docs/BENCHMARKS.md).
 ``--busy`` runs a busy-looping Python process beside the measurement, as on a shared machine
 (compare ``--threads 1`` with ``--threads 2``: torch's second thread needs the second core).
 
+Both learners run with the allocator setting every rc-offline learner uses
+(:func:`rc_offline.agents.allocator.keep_freed_memory`: freed tensor blocks stay in the
+process); ``--glibc-defaults`` leaves glibc's malloc as it is, for the comparison.
+
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
 
@@ -43,6 +47,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from rc_offline.agents.allocator import keep_freed_memory  # noqa: E402
 from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats  # noqa: E402
 
 OBS_DIM, ACT_DIM, BATCH, BUFFER = 10, 2, 256, 50_000
@@ -150,7 +155,11 @@ def main() -> None:
                         help="keep one other process busy on the CPU while measuring")
     parser.add_argument("--seeds", type=int, nargs="+", default=[],
                         help="also time K stacked seeds (the seed axis), e.g. 1 2 5 10")
+    parser.add_argument("--glibc-defaults", action="store_true",
+                        help="leave malloc untuned (rc-offline's learners keep freed memory)")
     args = parser.parse_args()
+    if not args.glibc_defaults:
+        keep_freed_memory()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     data = replay_data(np.random.default_rng(0))
@@ -180,6 +189,7 @@ def measure(args, sb3, agent, agent_bf16, buf):
     ours_rates, sb3_rates, bf16_rates, ratios, bf16_ratios = [], [], [], [], []
     args.seed_rates, args.seed_ratios, args.gflops = {}, {}, []
     faults: dict[str, list[int]] = {"sb3": [], "ours": [], "bf16": []}
+    args.seed_faults = {}
     for r in range(args.rounds):
         t_sb3 = timed(lambda: sb3.train(gradient_steps=args.steps, batch_size=BATCH),
                       faults["sb3"])
@@ -196,7 +206,9 @@ def measure(args, sb3, agent, agent_bf16, buf):
             line += f"  ours-bf16 {bf16_rates[-1]:.1f}/s  ratio {bf16_ratios[-1]:.2f}"
         for k, stack in args.stacks.items():
             steps = max(10, args.steps // k)  # about the same seed-updates per row
-            t_k = timed(lambda stack=stack, steps=steps: run_ours(stack, buf, steps), [])
+            t_k = timed(lambda stack=stack, steps=steps: run_ours(stack, buf, steps),
+                        args.seed_faults.setdefault(k, []))
+            args.seed_faults[k][-1] /= steps
             args.seed_rates.setdefault(k, []).append(k * steps / t_k)  # per-seed updates/s
             args.seed_ratios.setdefault(k, []).append(args.seed_rates[k][-1] / sb3_rates[-1])
             line += f"  K={k} {args.seed_rates[k][-1]:.1f}/s"
@@ -210,9 +222,10 @@ def report(args, sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults)
     import stable_baselines3
 
     cmd = "python benchmarks/bench_sac.py " + " ".join(sys.argv[1:])
+    setting = ", glibc malloc defaults" if args.glibc_defaults else ", freed memory kept"
     print(f"\nSAC gradient updates/s ({args.device}, {args.threads} thread(s), batch {BATCH}, "
-          f"256x256 actor and twin critics, fp32{', busy neighbour' if args.busy else ''}; {args.rounds} alternating rounds of "
-          f"{args.steps} updates)\n")
+          f"256x256 actor and twin critics, fp32{', busy neighbour' if args.busy else ''}"
+          f"{setting}; {args.rounds} alternating rounds of {args.steps} updates)\n")
     print("| learner | median updates/s | min | max | page faults / update |")
     print("|---|---:|---:|---:|---:|")
     rows = [("Stable-Baselines3 SAC " + stable_baselines3.__version__, sb3_rates, "sb3"),
@@ -244,12 +257,13 @@ def report_seed_axis(args) -> None:
           f"fp32, median of rounds), {flops / 1e9:.3f} GFLOP per seed's update, so the "
           f"limit is {limit:.0f} updates/s per seed-equivalent.\n")
     print("| K | per-seed updates/s (median) | stacked updates/s | x SB3 (same round) | "
-          "share of FLOP limit |")
-    print("|---:|---:|---:|---:|---:|")
+          "share of FLOP limit | page faults / stacked update |")
+    print("|---:|---:|---:|---:|---:|---:|")
     for k, rates in args.seed_rates.items():
         rate = statistics.median(rates)
         print(f"| {k} | {rate:.1f} | {rate / k:.1f} | "
-              f"{statistics.median(args.seed_ratios[k]):.2f}x | {rate / limit:.0%} |")
+              f"{statistics.median(args.seed_ratios[k]):.2f}x | {rate / limit:.0%} | "
+              f"{statistics.median(args.seed_faults[k]):.0f} |")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_sac import update_flops  # noqa: E402
 
+from rc_offline.agents.allocator import keep_freed_memory  # noqa: E402
 from rc_offline.agents.sac import SAC, Batch, SACConfig  # noqa: E402
 
 BUFFER, BATCH = 50_000, 256
@@ -94,8 +95,8 @@ def profile(updates: int, seeds: int = 1) -> None:
         step()
     seconds = time.perf_counter() - start
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults0
-    # glibc may serve 256-512 KB tensor blocks from fresh mmap pages every update; compare
-    # with MALLOC_MMAP_THRESHOLD_=33554432 MALLOC_TRIM_THRESHOLD_=2147483647 in the env
+    # glibc serves 256 KB-2.6 MB tensor blocks from fresh mmap pages every update unless
+    # freed memory is kept (the learners' setting; --glibc-defaults to see the difference)
     print(f"unprofiled: {100 / seconds:.1f} updates/s, {faults / 100:.0f} minor page faults "
           f"per update")
     with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -146,7 +147,11 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
     parser.add_argument("--seeds", type=int, default=1, help="stacked seeds (the seed axis)")
+    parser.add_argument("--glibc-defaults", action="store_true",
+                        help="leave malloc untuned (rc-offline's learners keep freed memory)")
     args = parser.parse_args()
+    if not args.glibc_defaults:
+        keep_freed_memory()
     torch.set_num_threads(1)
     torch.manual_seed(0)
     profile(args.updates, args.seeds)

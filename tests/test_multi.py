@@ -12,6 +12,7 @@ from rc_offline.transfer.budget import BudgetExceeded
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.multi import MultiTransferRun, neighbour_counts
 from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.seeds import lockstep
 from rc_offline.transfer.single import METRIC_COLUMNS, run_transfer
 
 torch.set_num_threads(1)
@@ -53,8 +54,8 @@ def test_grid_and_shared_compensation(datasets, tmp_path):
     dyn_12, dyn_21 = run.transfers[("M22", "M12")], run.transfers[("M11", "M21")]
     assert dyn_12.kind == dyn_21.kind == "dynamics"
     assert dyn_12.compensation is dyn_21.compensation is run.dynamics
-    p12 = list(dyn_12.compensation.classifiers.q_sas.parameters())
-    p21 = list(dyn_21.compensation.classifiers.q_sas.parameters())
+    p12 = list(dyn_12.compensation.classifiers.stack.q_sas.parameters())
+    p21 = list(dyn_21.compensation.classifiers.stack.q_sas.parameters())
     assert all(a is b for a, b in zip(p12, p21, strict=True))
     assert all(t.compensation is run.dynamics for t in run.transfers.values()
                if t.kind == "dynamics")
@@ -70,7 +71,7 @@ def test_grid_and_shared_compensation(datasets, tmp_path):
                                -run.dynamics.delta(r1, r2, obs, act, nxt))
     # training one transfer's classifier trains the other's
     before = p21[0].detach().clone()
-    run._update_dynamics()
+    lockstep([run._update_dynamics()], None)  # the step is a request to the stack
     assert not torch.equal(before, p21[0])
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -205,3 +207,38 @@ def test_advantage_weighted_bc_clones_the_actions_that_beat_the_policy():
     assert advantage_weighted(error, logits, mask).item() == pytest.approx(2.0)
     # nothing masked: no term (and no NaN)
     assert advantage_weighted(error, logits, torch.zeros(4)).item() == 0.0
+
+
+FAULTS_PER_UPDATE = """
+import resource, sys, torch
+from rc_offline.agents.allocator import keep_freed_memory
+from rc_offline.agents.sac import SAC, Batch
+torch.set_num_threads(1)
+tuned = sys.argv[1] == "keep" and keep_freed_memory()
+agent, g = SAC(10, 2, seeds=5), torch.Generator().manual_seed(0)
+def batch():
+    return Batch(torch.randn(5, 256, 10, generator=g), torch.rand(5, 256, 2, generator=g),
+                 torch.randn(5, 256, generator=g), torch.randn(5, 256, 10, generator=g),
+                 torch.zeros(5, 256))
+for _ in range(5):
+    agent.update(batch())
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    agent.update(batch())
+print(tuned, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
+def test_learners_keep_freed_memory_instead_of_faulting_it_in():
+    """Five stacked seeds free and reallocate 2.6 MB activations every update; with glibc's
+    defaults each update faults thousands of fresh pages in, with freed memory kept ~none."""
+    def faults(mode: str) -> tuple[str, float]:
+        out = subprocess.run([sys.executable, "-c", FAULTS_PER_UPDATE, mode], check=True,
+                             capture_output=True, text=True).stdout.split()
+        return out[0], float(out[1])
+
+    tuned, kept = faults("keep")
+    assert tuned == "True" and kept < 50, kept
+    _, default = faults("default")
+    assert default > 20 * max(kept, 1.0), (default, kept)

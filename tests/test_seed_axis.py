@@ -149,6 +149,72 @@ def test_a_stacked_learner_refuses_one_seed_updates():
         SeedMember(stack, 0).update(batch)
 
 
+def reward_batch(g: torch.Generator, n: int = 64):
+    return (torch.randn(n, 10, generator=g), torch.rand(n, 2, generator=g) * 2 - 1,
+            torch.randn(n, 10, generator=g), torch.randn(n, generator=g))
+
+
+def test_one_seed_reward_model_is_the_sequential_model():
+    """K = 1 against the model before the seed axis: nn.Linear layers in an nn.Sequential,
+    stepped with the same fused Adam, give exactly the same predictions."""
+    from torch import nn
+
+    from rc_offline.compensation.task import RewardModel
+    from rc_offline.optim import FusedAdam
+
+    torch.manual_seed(4)
+    model = RewardModel()
+    torch.manual_seed(4)
+    sizes = [22, 128, 128, 1]
+    layers = [nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
+    reference = nn.Sequential(layers[0], nn.ReLU(), layers[1], nn.ReLU(), layers[2])
+    optim = FusedAdam(reference.parameters(), lr=model.config.lr)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        obs, act, nxt, reward = reward_batch(g)
+        loss = model.update(obs, act, nxt, reward)["reward_model_loss"]
+        x = (torch.cat([obs, act, nxt], -1) - model.input_mean[0, 0]) / model.input_std[0, 0]
+        ref_loss = (reference(x).squeeze(-1) - reward).square().mean()
+        optim.minimize(ref_loss)
+        assert torch.equal(loss, ref_loss.detach())
+    obs, act, nxt, _ = reward_batch(g)
+    x = (torch.cat([obs, act, nxt], -1) - model.input_mean[0, 0]) / model.input_std[0, 0]
+    assert torch.equal(model.predict(obs, act, nxt), reference(x).squeeze(-1).detach())
+    names = {k for k in model.state_dict() if not k.startswith("optim.")}
+    assert names == set(reference.state_dict()) | {"input_mean", "input_std"}
+
+
+def test_stacked_reward_models_follow_each_seed_alone():
+    from rc_offline.compensation.task import RewardModel
+
+    stack = RewardModel(seeds=3, init=False)
+    alone = []
+    for k in range(3):
+        torch.manual_seed(k)
+        stack.init_seed(k)
+        torch.manual_seed(k)
+        alone.append(RewardModel())
+    data = [torch.Generator().manual_seed(10 + k) for k in range(3)]
+    for _ in range(5):
+        batches = [reward_batch(g) for g in data]
+        stacked = stack.update_seeds(batches)
+        single = [m.update(*b) for m, b in zip(alone, batches, strict=True)]
+        for mine, theirs in zip(stacked, single, strict=True):
+            assert float(mine["reward_model_loss"]) == pytest.approx(
+                float(theirs["reward_model_loss"]), rel=1e-5)
+    obs, act, nxt, _ = reward_batch(torch.Generator().manual_seed(99))
+    for k, model in enumerate(alone):
+        assert torch.allclose(stack.predict(obs, act, nxt, seed=k),
+                              model.predict(obs, act, nxt), atol=1e-5)
+    # seed 1's checkpoint is a one-seed model's, optimiser moments included
+    copy = RewardModel()
+    copy.load_state_dict(stack.state_dict(1))
+    assert torch.equal(copy.predict(obs, act, nxt), stack.predict(obs, act, nxt, seed=1))
+    assert torch.equal(copy.optim.exp_avg[0][0], stack.optim.exp_avg[0][1])
+    assert not torch.allclose(stack.predict(obs, act, nxt, seed=0),
+                              stack.predict(obs, act, nxt, seed=1))
+
+
 # -- run loops ------------------------------------------------------------------------------
 def eval_returns(path: Path) -> list[float]:
     return list(pd.read_csv(path / "metrics.csv")["eval_return"])

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from rc_offline.agents.sac import (
     EnsembleMLP,
@@ -55,14 +55,6 @@ class ClassifierConfig:
                                        "before delta_r_dynamics is used (warm-up)", 200, min=0)
     batch_size: int = spec("transitions per domain in one classifier update (callers sample)",
                            128, min=1)
-
-
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for h in hidden:
-        layers += [nn.Linear(in_dim, h), nn.ReLU()]
-        in_dim = h
-    return nn.Sequential(*layers, nn.Linear(in_dim, out_dim))
 
 
 class DomainClassifiers:

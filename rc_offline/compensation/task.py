@@ -15,8 +15,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from rc_offline.agents.sac import (
+    EnsembleMLP,
+    SeedSlices,
+    StackMember,
+    linear_layout,
+    read_seed,
+    write_seed,
+)
 from rc_offline.cards import TaskCard, load_task
-from rc_offline.compensation.classifiers import mlp
 from rc_offline.config import spec
 from rc_offline.envs.tasks import OBS_DIM, relabel_goal, sample_goals, task_reward
 from rc_offline.optim import FusedAdam
@@ -47,6 +54,12 @@ def relabel_goals(obs: Any, next_obs: Any, target_task: TaskCard | str,
     return relabel_goal(obs, g), relabel_goal(next_obs, g), goals
 
 
+def float_tensor(x: Any, device: torch.device) -> Tensor:
+    """Numpy or torch data as a float32 tensor on ``device``."""
+    return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
+                           dtype=torch.float32, device=device)
+
+
 @dataclasses.dataclass
 class RewardModelConfig:
     """Regressor r(s, a, s') fitted on target transitions when the reward has no formula."""
@@ -62,50 +75,77 @@ class RewardModelConfig:
 
 
 class RewardModel:
-    """Small MLP regressor (s, a, s') -> r trained with mean squared error."""
+    """Small MLP regressor (s, a, s') -> r trained with mean squared error, for K seeds at
+    once: stacked weights (``EnsembleMLP``), per-seed input statistics, the sum of the K
+    seeds' losses. Methods take ``seed`` (default 0, the only one for K = 1); :meth:`member`
+    is one seed's view. K = 1 is bit-identical to the ``nn.Sequential`` model before."""
 
     def __init__(self, act_dim: int = 2, config: RewardModelConfig | None = None,
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", seeds: int = 1, init: bool = True):
         self.config = cfg = config or RewardModelConfig()
-        self.device = torch.device(device)
+        self.device, self.seeds = torch.device(device), seeds
         self.features = torch.as_tensor(list(cfg.features), dtype=torch.long, device=self.device)
-        self.net = mlp(2 * len(cfg.features) + act_dim, tuple(cfg.hidden_sizes), 1).to(self.device)
-        self.optim = FusedAdam(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.num_updates = 0
         in_dim = 2 * len(cfg.features) + act_dim
+        self.net = EnsembleMLP(in_dim, tuple(cfg.hidden_sizes), 1, members=seeds).to(self.device)
+        # nn.Sequential's parameter order (weight, bias per layer): the moments' indices
+        params = [p for pair in zip(self.net.weights, self.net.biases, strict=True) for p in pair]
+        self.optim = FusedAdam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.num_updates = 0
         # input standardisation (set_input_stats); identity until set
-        self.input_mean = torch.zeros(in_dim, device=self.device)
-        self.input_std = torch.ones(in_dim, device=self.device)
-        self._stats_set = False
+        self.input_mean = torch.zeros(seeds, 1, in_dim, device=self.device)
+        self.input_std = torch.ones(seeds, 1, in_dim, device=self.device)
+        self.stats_set = [False] * seeds
+        if init:
+            for k in range(seeds):
+                self.init_seed(k)
+
+    def init_seed(self, k: int) -> None:
+        """Draw seed ``k``'s network from the global RNG, as ``nn.Linear`` layers would be."""
+        self.net.init_linear(k)
+
+    def member(self, k: int) -> RewardModelMember:
+        return RewardModelMember(self, k)
 
     def _tensor(self, x: Any) -> Tensor:
-        return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
-                               dtype=torch.float32, device=self.device)
+        return float_tensor(x, self.device)
 
-    def _inputs(self, obs: Any, act: Any, next_obs: Any) -> Tensor:
+    def _inputs(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> Tensor:
         s = self._tensor(obs).index_select(-1, self.features)
         s2 = self._tensor(next_obs).index_select(-1, self.features)
         x = torch.cat([s, self._tensor(act), s2], -1)
-        return (x - self.input_mean) / self.input_std
+        return (x - self.input_mean[seed, 0]) / self.input_std[seed, 0]
 
-    def set_input_stats(self, obs: Any, act: Any, next_obs: Any) -> None:
-        """Standardise inputs with the mean and std of these transitions (e.g. the target
-        budget so far). ``fit`` and the first ``update`` call it; call it again as data grows."""
-        self.input_mean.zero_()
-        self.input_std.fill_(1.0)
-        x = self._inputs(obs, act, next_obs)
-        self.input_mean, self.input_std = x.mean(0), x.std(0).nan_to_num(1.0).clamp_min(1e-6)
-        self._stats_set = True
+    def set_input_stats(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> None:
+        """Standardise seed ``seed``'s inputs with the mean and std of these transitions
+        (e.g. the target budget so far). ``fit`` and the first ``update`` call it; call it
+        again as data grows."""
+        self.input_mean[seed].zero_()
+        self.input_std[seed].fill_(1.0)
+        x = self._inputs(obs, act, next_obs, seed)
+        self.input_mean[seed, 0] = x.mean(0)
+        self.input_std[seed, 0] = x.std(0).nan_to_num(1.0).clamp_min(1e-6)
+        self.stats_set[seed] = True
 
     def update(self, obs: Any, act: Any, next_obs: Any, reward: Any) -> dict[str, Tensor]:
-        """One MSE step on a batch; returns {"reward_model_loss": 0-dim tensor}."""
-        if not self._stats_set:
-            self.set_input_stats(obs, act, next_obs)
-        pred = self.net(self._inputs(obs, act, next_obs)).squeeze(-1)
-        loss = (pred - self._tensor(reward).reshape(-1)).square().mean()
-        self.optim.minimize(loss)
+        """One MSE step on a batch (one seed); returns {"reward_model_loss": 0-dim}."""
+        if self.seeds != 1:
+            raise ValueError("RewardModel.update: several seeds update together (update_seeds)")
+        return self.update_seeds([(obs, act, next_obs, reward)])[0]
+
+    def update_seeds(self, payloads: list[tuple]) -> list[dict[str, Tensor]]:
+        """One MSE step for every seed, ``payloads[k]`` = seed k's (obs, act, next obs,
+        reward); one stacked forward and backward for all."""
+        inputs, rewards = [], []
+        for k, (obs, act, next_obs, reward) in enumerate(payloads):
+            if not self.stats_set[k]:
+                self.set_input_stats(obs, act, next_obs, k)
+            inputs.append(self._inputs(obs, act, next_obs, k))
+            rewards.append(self._tensor(reward).reshape(-1))
+        pred = self.net(torch.stack(inputs)).squeeze(-1)  # (K, B)
+        loss = (pred - torch.stack(rewards)).square().mean(-1)  # (K,): each seed's own
+        self.optim.minimize(loss.sum())
         self.num_updates += 1
-        return {"reward_model_loss": loss.detach()}
+        return [{"reward_model_loss": loss[k].detach()} for k in range(len(payloads))]
 
     def fit(self, obs: Any, act: Any, next_obs: Any, reward: Any, steps: int,
             generator: torch.Generator | None = None) -> dict[str, Tensor]:
@@ -121,26 +161,54 @@ class RewardModel:
         return metrics
 
     @torch.no_grad()
-    def predict(self, obs: Any, act: Any, next_obs: Any) -> Tensor:
-        """Predicted reward (B,)."""
-        return self.net(self._inputs(obs, act, next_obs)).squeeze(-1)
+    def predict(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> Tensor:
+        """Seed ``seed``'s predicted reward (B,)."""
+        x = self._inputs(obs, act, next_obs, seed)
+        return self.net(x[None], self.net.member_params(seed))[0].squeeze(-1)
 
-    def state_dict(self) -> dict[str, Tensor]:
-        out = dict(self.net.state_dict())
-        out |= {"input_mean": self.input_mean, "input_std": self.input_std}
+    def _seed_slices(self, seed: int) -> SeedSlices:
+        """Checkpoint name -> (stacked tensor, index): ``nn.Sequential`` names, as before."""
+        out: SeedSlices = {}
+        for i, (w, b) in enumerate(zip(self.net.weights, self.net.biases, strict=True)):
+            out[f"{2 * i}.weight"] = (linear_layout(w, bias=False), seed)
+            out[f"{2 * i}.bias"] = (linear_layout(b, bias=True), seed)
+        out["input_mean"] = (self.input_mean[:, 0], seed)
+        out["input_std"] = (self.input_std[:, 0], seed)
+        for i, (m, v) in enumerate(zip(self.optim.exp_avg, self.optim.exp_avg_sq, strict=True)):
+            out[f"optim.{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
+            out[f"optim.{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
+        return out
+
+    def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
+        out = read_seed(self._seed_slices(seed)) | self.optim.step_state("optim.")
         return {k: v.detach().cpu().contiguous().clone() for k, v in out.items()}
 
-    def load_state_dict(self, state: dict[str, Tensor]) -> None:
-        state = dict(state)
-        self.input_mean = state.pop("input_mean").to(self.device)
-        self.input_std = state.pop("input_std").to(self.device)
-        self._stats_set = True
-        self.net.load_state_dict(state)
+    def load_state_dict(self, state: dict[str, Tensor], seed: int = 0) -> None:
+        # checkpoints before the seed axis have no optimiser moments (resumed from zero)
+        write_seed(self._seed_slices(seed), state, ("optim.",), "reward model")
+        self.optim.load_step_state(state, "optim.")
+        self.stats_set[seed] = True
 
 
-def delta_r_task_learned(model: RewardModel, source_task: TaskCard | str, obs: Any, act: Any,
-                         next_obs: Any) -> Tensor:
+class RewardModelMember(StackMember):
+    """Seed ``k``'s view of a stacked reward model: the single-seed interface."""
+
+    def set_input_stats(self, obs: Any, act: Any, next_obs: Any) -> None:
+        self.stack.set_input_stats(obs, act, next_obs, self.k)
+
+    def predict(self, obs: Any, act: Any, next_obs: Any) -> Tensor:
+        return self.stack.predict(obs, act, next_obs, self.k)
+
+    def update(self, obs: Any, act: Any, next_obs: Any, reward: Any) -> dict[str, Tensor]:
+        """One step with this seed alone; stacked seeds update together."""
+        self._alone()
+        return self.stack.update(obs, act, next_obs, reward)
+
+
+def delta_r_task_learned(model: RewardModel | RewardModelMember, source_task: TaskCard | str,
+                         obs: Any, act: Any, next_obs: Any) -> Tensor:
     """Δr_task with the target reward predicted by ``model`` and the source reward by formula."""
-    r_src = task_reward(load_task(source_task), model._tensor(obs), model._tensor(act),
-                        model._tensor(next_obs))
-    return model.predict(obs, act, next_obs) - r_src
+    r_tgt = model.predict(obs, act, next_obs)
+    r_src = task_reward(load_task(source_task),
+                        *(float_tensor(x, r_tgt.device) for x in (obs, act, next_obs)))
+    return r_tgt - r_src

@@ -104,11 +104,25 @@ class CoTrainedDynamics:
         self.forward.observe_target(n)
         self.reverse.observe_target(n)
 
-    def update(self, src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next):
-        out = self.forward.update(src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next)
-        self.last_reverse = self.reverse.update(tgt_obs, tgt_act, tgt_next,
-                                                src_obs, src_act, src_next)
+    def update_requests(self, src_obs, src_act, src_next, tgt_obs, tgt_act,
+                        tgt_next) -> StepRequests:
+        """One step of both directions as requests (:func:`.seeds.lockstep`): the forward
+        classifiers on the batches, the reverse ones with the domains swapped."""
+        out = yield self.forward, (src_obs, src_act, src_next, tgt_obs, tgt_act, tgt_next)
+        self.last_reverse = yield self.reverse, (tgt_obs, tgt_act, tgt_next,
+                                                 src_obs, src_act, src_next)
         return out
+
+    def update(self, *batch) -> dict[str, torch.Tensor]:
+        """One step of both directions, each classifier on its own (no other seeds)."""
+        steps = self.update_requests(*batch)
+        request = next(steps)
+        while True:
+            learner, payload = request
+            try:
+                request = steps.send(learner.update(*payload))
+            except StopIteration as stop:
+                return stop.value
 
     def delta_r_dynamics(self, obs, act, next_obs, *, with_metrics: bool = False):
         """Compensation of source transitions for the target learner (theta_st, mixed)."""
@@ -139,8 +153,6 @@ class CoTrainedDynamics:
 
 class CoTrainRun(TransferRun):
     """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
-
-    stacks_classifiers = False  # wrapped in this algorithm's own mixing
 
     extra_metric_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
                      "source_theta", "mixed", "delta_r_dynamics_reverse",

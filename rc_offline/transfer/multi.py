@@ -145,8 +145,6 @@ class Transfer:
 class MultiTransferRun(TransferRun):
     """State and loop of one Algorithm-3 run; ``run()`` returns the summary dict."""
 
-    stacks_classifiers = False  # wrapped in this algorithm's own mixing
-
     extra_metric_columns = tuple(f"{w.lower()}_{k}" for w in WORLDS for k in
                           ("eval_return", "eval_score", "eval_success", "theta")) + (
         "m12_target_steps", "m21_target_steps")
@@ -244,14 +242,15 @@ class MultiTransferRun(TransferRun):
                 parts.append([w.pool.obs[idx], w.pool.action[idx], w.pool.next_obs[idx]])
         return [torch.cat(cols) for cols in zip(*parts, strict=True)]
 
-    def _update_dynamics(self) -> dict[str, torch.Tensor]:
+    def _update_dynamics(self) -> StepRequests:
+        """The shared classifiers' step (R1 against R2): a request to their stack."""
         if self.updates % self.config.classifier_every:
             return {}
         half = self.config.batch_size // 2
         w = self.worlds
         r1 = self._robot_sample(w["M11"], w["M12"], half)
         r2 = self._robot_sample(w["M22"], w["M21"], half)
-        out = self.dynamics.classifiers.update(*r1, *r2)
+        out = yield self.dynamics.classifiers, (*r1, *r2)
         return {"classifier_loss": out["loss"], "acc_sa": out["acc_sa"], "acc_sas": out["acc_sas"]}
 
     # -- one world's batch --------------------------------------------------------------------
@@ -306,7 +305,7 @@ class MultiTransferRun(TransferRun):
         for name in ("M12", "M21"):
             for _ in range(self.target_steps_due(self.worlds[name].target)):
                 self._take_world_step(self.worlds[name])
-        metrics = dict(self._update_dynamics())
+        metrics = dict((yield from self._update_dynamics()))
         for name, world in self.worlds.items():
             batch, stats = self._world_batch(world)
             learned = yield world.agent, batch

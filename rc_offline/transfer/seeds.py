@@ -13,10 +13,11 @@ only the learning requests of the K runs meet in one stacked update.
   the same streams' generators. Without streams (one seed, the default) nothing is swapped
   and the global RNG is the seed's stream.
 - :class:`SeedGroup` hands out the learners: a run's n-th learner is seed k's member of the
-  group's n-th stack (Algorithm 1: its SAC and its domain classifiers; Algorithm 2 has two
-  SACs, Algorithm 3 four; their own classifiers stay per seed).
-- :class:`~rc_offline.agents.sac.SeedMember` (and the classifiers' ``ClassifierMember``):
-  one seed's view of a stack, with the single-seed interface.
+  group's n-th stack (Algorithm 1: its SAC, its domain classifiers and its target reward
+  model; Algorithm 2 adds a second SAC and the reverse classifiers, Algorithm 3 three SACs
+  and the shared classifiers).
+- :class:`~rc_offline.agents.sac.SeedMember` (and ``ClassifierMember``,
+  ``RewardModelMember``): one seed's view of a stack, with the single-seed interface.
 - :func:`lockstep` drives the K runs' step generators (``TransferRun.step_requests``): each
   yields ``(member, input)`` when it needs an update and gets that member's metrics back;
   the stack's ``update_seeds`` answers the K requests at once.
@@ -37,13 +38,14 @@ from rc_offline.compensation.classifiers import (
     ClassifierMember,
     DomainClassifiers,
 )
+from rc_offline.compensation.task import RewardModel, RewardModelConfig, RewardModelMember
 
 __all__ = ["SeedGroup", "SeedMember", "SeedSlot", "SeedStreams", "StepRequests", "active",
            "alone", "lockstep"]
 
 # what a run's step yields and gets back: (learner, its input) -> that learner's metrics;
-# the learner is a seed's member of a stack (SAC with a Batch, or the domain classifiers
-# with their source and target transitions)
+# the learner is a seed's member of a stack (SAC with a Batch, the domain classifiers
+# with their source and target transitions, the reward model with target transitions)
 StepRequests = Generator[tuple[Any, Any], dict[str, Tensor], dict[str, Tensor]]
 
 
@@ -139,6 +141,14 @@ class SeedSlot:
         def build(seeds: int, generators: list | None) -> DomainClassifiers:
             return DomainClassifiers(act_dim, config, device=device, seeds=seeds,
                                      generators=generators, init=False)
+
+        return self._member(build, config)
+
+    def reward_model(self, act_dim: int, config: RewardModelConfig,
+                     device: torch.device) -> RewardModelMember:
+        """This seed's member of a stacked target reward model."""
+        def build(seeds: int, generators: list | None) -> RewardModel:
+            return RewardModel(act_dim, config, device=device, seeds=seeds, init=False)
 
         return self._member(build, config)
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import torch
 
+from rc_offline.agents.allocator import keep_freed_memory
 from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats
 from rc_offline.cards import load_robot, load_task
 from rc_offline.compensation.classifiers import ClassifierMember
@@ -132,10 +133,6 @@ class TransferRun:
     """State and loop of one Algorithm-1 run; ``run()`` returns the summary dict."""
 
     extra_metric_columns: tuple[str, ...] = ()  # CSV columns after METRIC_COLUMNS (Alg. 2, 3)
-    # the domain classifiers are a member of the seed group's stack (Algorithm 1); Algorithms
-    # 2 and 3 wrap their classifiers in their own mixing and keep them per seed
-    stacks_classifiers = True
-
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True, seeds: SeedSlot | None = None):
         """``seeds``: this run's place among seeds stepped together (:mod:`.seeds`); None
@@ -143,6 +140,7 @@ class TransferRun:
         self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
         self.seed_slot = seeds or alone()
         torch.set_num_threads(config.threads)
+        keep_freed_memory()  # ~a quarter of a stacked update was page faults
         torch.manual_seed(seed)
         self.device = resolve_device(config.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
@@ -244,16 +242,14 @@ class TransferRun:
         return self.config.w_dynamics
 
     def _make_classifiers(self):
-        from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifiers
+        from rc_offline.compensation.classifiers import ClassifierConfig
 
         features = CLASSIFIER_FEATURES[self.config.classifier_features]
         cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
                                min_target_transitions=self.config.classifier_warmup,
                                clip=self.config.delta_r_clip or None)
-        if self.stacks_classifiers:  # this seed's member of the group's stacked classifiers
-            classifiers = self.seed_slot.classifiers(ACTION_DIM, cfg, self.device)
-        else:
-            classifiers = DomainClassifiers(ACTION_DIM, cfg, device=self.device)
+        # this seed's member of the group's stacked classifiers
+        classifiers = self.seed_slot.classifiers(ACTION_DIM, cfg, self.device)
         # standardise inputs with source statistics, so noise_std is in units of spread
         idx = self.source.indices(min(len(self.source), 20_000), self.generator)
         classifiers.set_input_stats(self.source.obs[idx], self.source.action[idx],
@@ -338,9 +334,9 @@ class TransferRun:
         return {**diag.summary(), "saturated_during_run": self.saturation_warned}
 
     def _make_reward_model(self):
-        from rc_offline.compensation.task import RewardModel
+        from rc_offline.compensation.task import RewardModelConfig
 
-        return RewardModel(ACTION_DIM, device=self.device)
+        return self.seed_slot.reward_model(ACTION_DIM, RewardModelConfig(), self.device)
 
     # -- one update ---------------------------------------------------------------------------
     def _take_target_step(self) -> None:
@@ -469,23 +465,24 @@ class TransferRun:
                  tb.next_obs[t])
         if isinstance(self.classifiers, ClassifierMember):
             out = yield self.classifiers, batch
-        else:
-            out = self.classifiers.update(*batch)
+        else:  # Algorithm 2's two directions, each a member of its own stack
+            out = yield from self.classifiers.update_requests(*batch)
         return {"classifier_loss": out["loss"], "acc_sa": out["acc_sa"], "acc_sas": out["acc_sas"]}
 
-    def _update_reward_model(self) -> dict[str, torch.Tensor]:
-        """Fit r_tgt on the budgeted target transitions (for targets without a formula);
-        input statistics are refreshed each time the target data doubles."""
+    def _update_reward_model(self) -> StepRequests:
+        """Fit r_tgt on the budgeted target transitions (for targets without a formula), a
+        request to the stacked reward model; input statistics are refreshed each time the
+        target data doubles."""
         tb = self.target_buffer
-        if tb.size < 32 or self.updates % 10:
+        if self.reward_model is None or tb.size < 32 or self.updates % 10:
             return {}
         if tb.size >= 2 * self._reward_stats_size:
             self.reward_model.set_input_stats(tb.obs[: tb.size], tb.action[: tb.size],
                                               tb.next_obs[: tb.size])
             self._reward_stats_size = tb.size
         idx = tb.indices(256, self.generator)
-        return self.reward_model.update(tb.obs[idx], tb.action[idx], tb.next_obs[idx],
-                                        tb.reward[idx])
+        return (yield self.reward_model, (tb.obs[idx], tb.action[idx], tb.next_obs[idx],
+                                          tb.reward[idx]))
 
     def step_requests(self) -> StepRequests:
         """One update of Algorithm 1, as a generator: it yields ``(learner, batch)`` where
@@ -496,8 +493,7 @@ class TransferRun:
         if self.online is not None and self.updates % self.source_every == 0:
             self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
         metrics = dict((yield from self._update_classifiers()))
-        if self.reward_model is not None:
-            metrics.update(self._update_reward_model())
+        metrics.update((yield from self._update_reward_model()))
         batch, stats = self._batch()
         metrics.update((yield self.agent, batch))
         metrics.update(stats)

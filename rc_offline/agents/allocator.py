@@ -1,0 +1,43 @@
+"""Keep freed tensor memory in the process, so a learner does not fault its pages in again.
+
+A SAC update allocates and frees the same tensors every time: 0.26-2.6 MB activations and
+gradients at batch 256. glibc serves blocks that large with ``mmap`` and hands them back
+to the kernel on ``free`` (or trims the heap top), so every update faults fresh, zeroed
+pages in: ~800 minor faults per update for one seed, ~6800 for five stacked seeds
+(``benchmarks/profile_sac.py``), a quarter of a stacked update's time. With a fixed mmap
+threshold and no trimming, freed blocks stay on the heap and the next update reuses them.
+The arithmetic is unchanged: only where the bytes live.
+
+The cost is memory: a process keeps its peak heap. Blocks of 32 MB and more (datasets,
+replay buffers) still come from ``mmap`` and go back when freed.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+
+# mallopt parameters, from glibc's malloc.h
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+MMAP_THRESHOLD = 32 << 20  # glibc's largest dynamic threshold on 64-bit
+TRIM_THRESHOLD = 1 << 30
+TOP_PAD = 64 << 20  # grow the heap in large steps: fewer brk calls, fewer first touches
+
+
+@functools.cache
+def keep_freed_memory() -> bool:
+    """Tune glibc's malloc for the learner (once per process); False where there is no
+    glibc (macOS, musl), which is left as it is."""
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    settings = ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD),
+                (M_TOP_PAD, TOP_PAD))
+    return all(mallopt(param, value) == 1 for param, value in settings)
