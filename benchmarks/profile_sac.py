@@ -49,35 +49,40 @@ def stepper(agent: SAC, buf: dict[str, torch.Tensor]):
 
 
 class CompiledLossSAC(SAC):
-    """The same update with the critic and actor losses compiled (inductor, CPU)."""
+    """The same update with the critic and actor losses compiled (inductor, CPU), forward
+    and backward; the optimiser steps, temperature and Polyak averaging stay eager."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._critic_loss = torch.compile(self._critic_loss_fn, dynamic=False)
         self._actor_loss = torch.compile(self._actor_loss_fn, dynamic=False)
 
-    def _critic_loss_fn(self, obs, action, reward, next_obs, done, alpha):
+    def _critic_loss_fn(self, obs, action, reward, next_obs, done, alpha, noise):
         with torch.no_grad():
-            next_action, next_log_prob, _ = self.actor(next_obs)
-            next_q = self.critic_target(next_obs, next_action).min(0).values
-            target_q = reward + self.config.gamma * (1 - done) * (next_q - alpha * next_log_prob)
-        return (self.critic(obs, action) - target_q).square().mean(1).sum()
+            next_action, next_log_prob, _ = self.actor(next_obs, noise)
+            next_q = self.critic_target(next_obs, next_action).min(1).values
+            target_q = reward + self.config.gamma * (1.0 - done) * (
+                next_q - alpha * next_log_prob)
+        q = self.critic(obs, action)  # (K, 2, B)
+        return (q - target_q[:, None]).square().mean(-1).sum(-1).sum()
 
-    def _actor_loss_fn(self, obs, alpha, params):
-        action, log_prob, _ = self.actor(obs)
-        q_pi = self.critic(obs, action, params).min(0).values
-        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
-        return (alpha * log_prob - q_pi).mean() + alpha_loss
+    def _actor_loss_fn(self, obs, alpha, noise, params):
+        action, log_prob, _ = self.actor(obs, noise)
+        q_pi = self.critic(obs, action, params).min(1).values
+        return (alpha * log_prob - q_pi).mean(-1).sum(), log_prob.detach()
 
-    def update(self, batch: Batch) -> dict:
-        alpha = self.alpha
+    def _update(self, batch: Batch) -> dict:
+        alpha = self.log_alpha.detach().exp()[:, None]
+        shape = (self.seeds, batch.obs.shape[1], self.act_dim)
         loss = self._critic_loss(batch.obs, batch.action, batch.reward, batch.next_obs,
-                                 batch.done, alpha)
+                                 batch.done, alpha, torch.randn(shape))
         self.critic_optim.minimize(loss)
-        loss = self._actor_loss(batch.obs, alpha, [p.detach() for p in self._critic_params])
-        grads = torch.autograd.grad(loss, [*self._actor_params, self.log_alpha])
-        self.actor_optim.step(grads[:-1])
-        self.alpha_optim.step(grads[-1:])
+        loss, log_prob = self._actor_loss(batch.obs, alpha, torch.randn(shape),
+                                          [p.detach() for p in self._critic_params])
+        self.actor_optim.minimize(loss)
+        self.actor.weights_changed()
+        alpha_loss = -(self.log_alpha[:, None] * (log_prob + self.target_entropy)).mean(-1)
+        self.alpha_optim.minimize(alpha_loss.sum())
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._critic_params, self.config.tau)
         return {}
@@ -119,10 +124,10 @@ def profile(updates: int, seeds: int = 1) -> None:
               f"{seeds * update_flops() / seconds / 1e9:.0f} GFLOP/s")
 
 
-def compare_compile(rounds: int = 4, steps: int = 100) -> None:
+def compare_compile(rounds: int = 4, steps: int = 100, seeds: int = 1) -> None:
     buf = replay()
-    eager = stepper(SAC(10, 2, SACConfig()), buf)
-    compiled = stepper(CompiledLossSAC(10, 2, SACConfig()), buf)
+    eager = stepper(SAC(10, 2, SACConfig(), seeds=seeds), buf)
+    compiled = stepper(CompiledLossSAC(10, 2, SACConfig(), seeds=seeds), buf)
     start = time.perf_counter()
     for _ in range(5):
         compiled()
@@ -138,8 +143,9 @@ def compare_compile(rounds: int = 4, steps: int = 100) -> None:
         for _ in range(steps):
             compiled()
         t2 = time.perf_counter()
-        print(f"round {r}: eager {steps / (t1 - t0):.1f}/s, compiled {steps / (t2 - t1):.1f}/s, "
-              f"compiled/eager {(t1 - t0) / (t2 - t1):.2f}x")
+        print(f"round {r}: eager {seeds * steps / (t1 - t0):.1f}/s, compiled "
+              f"{seeds * steps / (t2 - t1):.1f}/s per seed, compiled/eager "
+              f"{(t1 - t0) / (t2 - t1):.2f}x")
 
 
 def main() -> None:
@@ -156,7 +162,7 @@ def main() -> None:
     torch.manual_seed(0)
     profile(args.updates, args.seeds)
     if args.compile:
-        compare_compile()
+        compare_compile(seeds=args.seeds)
     print(f"command: `python benchmarks/profile_sac.py {' '.join(sys.argv[1:])}`".rstrip())
 
 

@@ -172,14 +172,20 @@ def test_second_call_skips_finished_runs(recipe, on_ray, capfd):
     assert time.perf_counter() - start < 20  # and no cluster round trip needed
 
 
-def _kill_after_first_checkpoint(partial: Path, killed: dict) -> None:
-    """SIGKILL the Ray worker writing ``partial`` once its first checkpoint is on disk."""
+def _kill_after_first_checkpoint(partial: Path, killed: dict, *others: Path) -> None:
+    """SIGKILL the Ray worker writing ``partial`` once its first checkpoint is on disk (and
+    the same checkpoint of the ``others`` it steps together with)."""
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline:
         try:
             meta = json.loads((partial / "checkpoint.json").read_text())
             pid = int((partial / ".lock").read_text())
+            together = [json.loads((p / "checkpoint.json").read_text())["updates"]
+                        for p in others]
         except (OSError, ValueError):
+            time.sleep(0.01)
+            continue
+        if any(u != meta["updates"] for u in together):
             time.sleep(0.01)
             continue
         title = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
@@ -218,6 +224,38 @@ def test_sigkilled_worker_is_retried_and_resumes_to_the_uninterrupted_run(
     final = load_file(str(run / "checkpoint.safetensors"))
     assert final["target_buffer.obs"].shape[0] == LONG_BUDGET  # exactly the budget
     assert "Traceback" not in out + err
+
+
+def test_a_group_of_seeds_is_one_task_and_resumes_together(recipe, ray_address, tmp_path,
+                                                           capfd):
+    """--seeds-per-process 2 on Ray: both seeds of a variant in one task, stepped together
+    as in the local backend's process; its worker SIGKILLed after their first checkpoint,
+    the retry resumes the group to the uninterrupted group's result, exactly."""
+    local = tmp_path / "local"
+    group = ["--variants", "long", "--seeds", "2", "--seeds-per-process", "2"]
+    assert _run(recipe, local, *group, "--threads", "1") == 0
+    assert (_run_dir(local, "long").parent / "seed1.log").resolve().name == "seeds_0_1.log"
+    capfd.readouterr()
+    root = tmp_path / "ray"
+    seed0, seed1 = _run_dir(root, "long"), _run_dir(root, "long").with_name("seed1")
+    killed: dict = {}
+    killer = threading.Thread(target=_kill_after_first_checkpoint, daemon=True, args=(
+        seed0.with_name("seed0.partial"), killed, seed1.with_name("seed1.partial")))
+    killer.start()
+    assert _run(recipe, root, "--backend", "ray", "--address", ray_address, *group) == 0
+    killer.join(timeout=5)
+    out, err = capfd.readouterr()
+    assert "error" not in killed and killed.get("pid"), (killed, err[-3000:])
+    log = (seed0.parent / "seed1.log").read_text()  # both seeds' log: one task's
+    assert (seed0.parent / "seed1.log").resolve().name == "seeds_0_1.log"
+    assert f"(pid {killed['pid']}): start" in log and "ray attempt 2 on " in log, log
+    assert "): resume" in log, log
+    for seed, run in enumerate((seed0, seed1)):
+        row = next(ln for ln in out.splitlines() if ln.startswith(f"tiny/long/seed{seed}"))
+        assert row.split()[1:2] == ["ok"] and row.split()[-1] == "2", row  # attempts
+        reference = _run_dir(local, "long").with_name(f"seed{seed}")
+        pd.testing.assert_frame_equal(_metrics(run), _metrics(reference), check_exact=True)
+    assert not _metrics(seed0).equals(_metrics(seed1))  # two seeds, not one twice
 
 
 def test_bad_recipe_fails_cleanly(recipe, ray_address, tmp_path, capfd):

@@ -227,7 +227,7 @@ def test_ray_task_path_fails_the_run_once_with_its_line(tmp_path, monkeypatch):
         tmp_path / "runs")
     job = Job(spec, decide_mode(spec), spec.out_dir.parent / f"{spec.out_dir.name}.log")
     with file_size_limit(1024 * 1024):
-        result = run_in_this_process(job, ["attempt 1"])
+        (result,) = run_in_this_process(job, ["attempt 1"])
     assert not result.ok
     assert result.error.startswith("exit 2: rc-offline transfer: error: "), result.error
     assert "checkpoint.safetensors: cannot write (File too large, EFBIG)" in result.error

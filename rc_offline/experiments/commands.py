@@ -33,9 +33,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    "--runs-dir and --datasets-dir (and this working directory) must be on a "
                    "filesystem every node mounts at the same path")
     r.add_argument("--seeds-per-process", type=int, default=None, metavar="K",
-                   help="local backend: seeds of one variant per process, their updates "
-                   "stacked into one batched update (default: enough to keep --jobs "
-                   "processes busy, e.g. all 5 with --jobs 1; 1: a process per run)")
+                   help="seeds of one variant per process (or Ray task), their updates "
+                   "stacked into one batched update (local default: enough to keep --jobs "
+                   "processes busy, e.g. all 5 with --jobs 1; Ray default 1: a task per "
+                   "run; 1: a process per run)")
     r.add_argument("--threads", type=int, default=None,
                    help="local backend: torch threads per process (default: a process of "
                    "several seeds gets its share of the cores, a single run 1)")

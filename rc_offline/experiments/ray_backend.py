@@ -42,11 +42,13 @@ from rc_offline.experiments.runner import (
     ONE_THREAD_ENV,
     POLL_S,
     Job,
+    JobGroup,
     Log,
     Progress,
     RunResult,
     collect_dataset,
     decide_mode,
+    group_jobs,
     partial_path,
     run_in_this_process,
     run_result,
@@ -170,44 +172,68 @@ def collect_task(spec: DatasetSpec, path: str, cwd: str) -> str:
     return ""
 
 
-def run_task(job: Job, cwd: str, board, *datasets: str) -> RunResult:
-    """One run in this worker; ``datasets`` are the results of its sources' collect tasks."""
+def run_task(group: JobGroup, cwd: str, board, *datasets: str) -> list[RunResult]:
+    """One run, or a group of seeds stepped together, in this worker; ``datasets`` are the
+    results of its sources' collect tasks. One result per run."""
     host = socket.gethostname()
     try:
         os.chdir(cwd)
     except OSError:
-        return RunResult(job.spec, False, 0.0, error=f"{cwd} does not exist on node {host}; "
-                         "mount the shared filesystem at the same path on every node")
-    attempt = _attempt(board, job.spec.label)
+        return _failed(group, f"{cwd} does not exist on node {host}; mount the shared "
+                       "filesystem at the same path on every node")
+    attempt = _attempt(board, group_label(group))
     failed = [d for d in datasets if d]
     if failed:
-        return RunResult(job.spec, False, 0.0, error=failed[0], attempts=max(attempt, 1))
+        return _failed(group, failed[0], attempt)
     start = time.perf_counter()
-    if (job.spec.out_dir / "summary.json").exists():  # the last attempt died after finishing
-        result = run_result(job.spec, 0, 0.0, job.log_path)
-        return dataclasses.replace(result, attempts=max(attempt, 1))
-    lock = partial_path(job.spec.out_dir) / ".lock"
-    if attempt > 1:
-        # Ray retries only after the last attempt's worker died, and the driver's run lock
-        # keeps other runners out: the pid in .lock (maybe another node's) is that attempt's
-        lock.unlink(missing_ok=True)
-    notes: list[str] = []
-    mode = decide_mode(job.spec, notes.append)
-    header = [f"ray attempt {attempt or '?'} on {host} (pid {os.getpid()}): {mode}", *notes]
-    result = run_in_this_process(dataclasses.replace(job, mode=mode), header,
-                                 append=attempt != 1)  # unknown (0): keep earlier logs
-    if lock_pid(lock) == os.getpid():
-        # this worker outlives the run: its pid in .lock must not look like a live writer
-        lock.unlink(missing_ok=True)
-    return dataclasses.replace(result, wall_s=time.perf_counter() - start,
-                               attempts=max(attempt, 1))
+    results, todo, notes = [], [], []
+    for job in group.jobs:
+        if (job.spec.out_dir / "summary.json").exists():  # the last attempt finished it
+            results.append(dataclasses.replace(run_result(job.spec, 0, 0.0, job.log_path),
+                                               attempts=max(attempt, 1)))
+            continue
+        lock = partial_path(job.spec.out_dir) / ".lock"
+        if attempt > 1:
+            # Ray retries only after the last attempt's worker died, and the driver's run
+            # lock keeps other runners out: the pid in .lock (maybe another node's) is that
+            # attempt's
+            lock.unlink(missing_ok=True)
+        todo.append(dataclasses.replace(job, mode=decide_mode(job.spec, notes.append)))
+    # the seeds of a group left at different points (a retry) go on as one process per mode
+    for mode in ("start", "resume"):
+        part = [job for job in todo if job.mode == mode]
+        if not part:
+            continue
+        header = [f"ray attempt {attempt or '?'} on {host} (pid {os.getpid()}): {mode}", *notes]
+        ran = run_in_this_process(JobGroup(part, group.threads), header,
+                                  append=attempt != 1)  # unknown (0): keep earlier logs
+        wall = time.perf_counter() - start
+        results += [dataclasses.replace(r, wall_s=wall, attempts=max(attempt, 1)) for r in ran]
+    for job in todo:
+        lock = partial_path(job.spec.out_dir) / ".lock"
+        if lock_pid(lock) == os.getpid():
+            # this worker outlives the run: its pid in .lock must not look like a live writer
+            lock.unlink(missing_ok=True)
+    return results
+
+
+def group_label(group: JobGroup) -> str:
+    """The label a group's attempts are counted under: its run's, or its runs' joined."""
+    return "+".join(job.spec.label for job in group.jobs)
+
+
+def _failed(group: JobGroup, error: str, attempt: int = 0) -> list[RunResult]:
+    return [RunResult(job.spec, False, 0.0, error=error, attempts=max(attempt, 1))
+            for job in group.jobs]
 
 
 # -- driver ------------------------------------------------------------------------------------
 def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address: str | None,
-            jobs: int | None, gpus_per_run: float, log: Log) -> list[RunResult]:
+            jobs: int | None, gpus_per_run: float, log: Log,
+            seeds_per_process: int = 1) -> list[RunResult]:
     """Run ``todo`` as Ray tasks after collecting ``missing`` datasets; results in the order
-    they finished. With ``address``, ``jobs`` caps the runs in flight."""
+    they finished. With ``address``, ``jobs`` caps the tasks in flight. A task holds
+    ``seeds_per_process`` seeds of one variant, stepped together on its one CPU."""
     ray = require_ray()
     if not todo:
         return []  # nothing to do: no cluster needed
@@ -219,10 +245,12 @@ def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address
                                  "cluster has no GPU; add GPU nodes or use --device cpu")
         cpus = int(resources.get("CPU", 1))
         cap = jobs if address else None
-        return _drive(ray, todo, missing, min(cpus, cap or cpus), cap, gpus_per_run, log)
+        # one torch thread per task: Ray packs tasks onto every CPU, so none is left over
+        groups = group_jobs(todo, seeds_per_process, cpus, threads=1)
+        return _drive(ray, groups, missing, min(cpus, cap or cpus), cap, gpus_per_run, log)
 
 
-def _drive(ray: ModuleType, todo: list[Job], missing: list[tuple[DatasetSpec, Path]],
+def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetSpec, Path]],
            slots: int, cap: int | None, gpus_per_run: float, log: Log) -> list[RunResult]:
     cwd = os.getcwd()
     board = ray.remote(num_cpus=0)(RunBoard).remote()
@@ -233,37 +261,42 @@ def _drive(ray: ModuleType, todo: list[Job], missing: list[tuple[DatasetSpec, Pa
     collecting = {ref: (path, time.perf_counter()) for path, ref in datasets.items()}
     for path in datasets:
         log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
-    queue, in_flight = deque(todo), {}
-    progress, results = Progress(len(todo), slots, log), []
+    queue, in_flight = deque(groups), {}
+    total = sum(len(g.jobs) for g in groups)
+    per_task = max((len(g.jobs) for g in groups), default=1)
+    progress, results = Progress(total, slots * per_task, log), []
     last_line = time.perf_counter()
     try:
         while queue or in_flight:
             while queue and (cap is None or len(in_flight) < cap):
-                job = queue.popleft()
-                deps = [datasets[p] for p in job.spec.config.source if p in datasets]
-                gpus = {"num_gpus": gpus_per_run} if job.spec.config.device == "cuda" else {}
-                ref = run.options(**gpus).remote(job, cwd, board, *deps)
-                in_flight[ref] = (job, time.perf_counter())
+                group = queue.popleft()
+                config = group.jobs[0].spec.config  # a group's runs share it
+                deps = [datasets[p] for p in config.source if p in datasets]
+                gpus = {"num_gpus": gpus_per_run} if config.device == "cuda" else {}
+                ref = run.options(**gpus).remote(group, cwd, board, *deps)
+                in_flight[ref] = (group, time.perf_counter())
             ready, _ = ray.wait([*in_flight, *collecting], num_returns=1, timeout=5 * POLL_S)
             for ref in ready:
                 if ref in collecting:
                     _log_collected(ray, ref, collecting.pop(ref), log)
                     continue
-                job, since = in_flight.pop(ref)
-                result = _get(ray, ref)
+                group, since = in_flight.pop(ref)
+                done = _get(ray, ref)
                 started = _started(ray, board)
-                if not isinstance(result, RunResult):  # Ray could not run it to the end
-                    result = RunResult(job.spec, False, time.perf_counter() - since,
-                                       error=result,
-                                       attempts=(started or {}).get(job.spec.label, 0))
-                results.append(result)
+                if not isinstance(done, list):  # Ray could not run it to the end
+                    attempts = (started or {}).get(group_label(group), 0)
+                    done = [RunResult(job.spec, False, time.perf_counter() - since, error=done,
+                                      attempts=attempts) for job in group.jobs]
                 running = _running(in_flight, started, slots)
-                progress.finished(result, running, len(queue) + len(in_flight) - running)
+                waiting = _runs(queue) + _runs(g for g, _ in in_flight.values()) - running
+                for result in done:
+                    results.append(result)
+                    progress.finished(result, running, waiting)
                 last_line = time.perf_counter()
             if in_flight and time.perf_counter() - last_line > HEARTBEAT_S:
                 running = _running(in_flight, _started(ray, board), slots)
-                log(f"[{len(results)}/{len(todo)}] "
-                    f"{progress.status(running, len(queue) + len(in_flight) - running)}")
+                waiting = _runs(queue) + _runs(g for g, _ in in_flight.values()) - running
+                log(f"[{len(results)}/{total}] {progress.status(running, waiting)}")
                 last_line = time.perf_counter()
         for ref, what in collecting.items():  # done before the last run that read them
             _log_collected(ray, ref, what, log)
@@ -300,9 +333,13 @@ def _started(ray: ModuleType, board) -> dict[str, int] | None:
         return None
 
 
+def _runs(groups) -> int:
+    return sum(len(g.jobs) for g in groups)
+
+
 def _running(in_flight: dict, started: dict[str, int] | None, slots: int) -> int:
-    """In-flight runs that have started (the rest wait for a CPU or a dataset)."""
-    labels = {job.spec.label for job, _ in in_flight.values()}
+    """In-flight runs whose task has started (the rest wait for a CPU or a dataset)."""
+    tasks = [g for g, _ in in_flight.values()]
     if started is None:
-        return min(len(labels), slots)
-    return len(labels & set(started))
+        return min(_runs(tasks), slots * max((len(g.jobs) for g in tasks), default=1))
+    return _runs(g for g in tasks if group_label(g) in started)

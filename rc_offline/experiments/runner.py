@@ -386,42 +386,47 @@ def command(job: Job | JobGroup) -> list[str]:
     return [sys.executable, "-m", "rc_offline.cli", *argv]
 
 
-def run_in_this_process(job: Job, header: list[str] | None = None,
-                        append: bool = False) -> RunResult:
-    """The same run as :func:`command`, in this process (a Ray worker): the CLI's own
-    ``main`` on the same arguments, its output into the run's log as the child's would be.
-    A user error is exit 2 and its one line, as in the child; an unexpected exception's
-    traceback goes to the log (exit 1), not to the driver's screen."""
+def run_in_this_process(job: Job | JobGroup, header: list[str] | None = None,
+                        append: bool = False) -> list[RunResult]:
+    """The same run (or group of runs) as :func:`command`, in this process (a Ray worker):
+    the CLI's own ``main`` on the same arguments, its output into the log the child's would
+    go to. A user error is exit 2 and its one line, as in the child; an unexpected
+    exception's traceback goes to the log (exit 1), not to the driver's screen. One result
+    per run."""
     import traceback
 
     from rc_offline.cli import main
     from rc_offline.errors import as_write_error
 
+    group = job if isinstance(job, JobGroup) else JobGroup([job])
     start = time.perf_counter()
     try:
-        job.log_path.parent.mkdir(parents=True, exist_ok=True)
-        fh = job.log_path.open("a" if append else "w")
-    except OSError as err:  # a full or read-only runs dir: fail the run once, with one line
-        failed = as_write_error(err, job.log_path, "run rc-offline run again")
+        link_logs(group)
+        fh = group.log_path.open("a" if append else "w")
+    except OSError as err:  # a full or read-only runs dir: fail the runs once, with one line
+        failed = as_write_error(err, group.log_path, "run rc-offline run again")
         if failed is None:
             raise
-        return RunResult(job.spec, False, 0.0, error=str(failed))
+        return [RunResult(j.spec, False, 0.0, error=str(failed)) for j in group.jobs]
     tee = _LastLine(fh)
     with contextlib.closing(tee), contextlib.redirect_stdout(tee), \
             contextlib.redirect_stderr(tee):
         for line in header or []:
             print(line, flush=True)
         try:
-            code = main(transfer_args(job))
+            code = main(group_args(group))
         except SystemExit as stop:  # argparse: a user error, exit 2 as in a child process
             code = stop.code if isinstance(stop.code, int) else 2
         except Exception:
             traceback.print_exc()
             code = 1
-    result = run_result(job.spec, code, time.perf_counter() - start, job.log_path)
-    if not result.ok and tee.lost and tee.last:  # the log missed the error line: say it here
-        result = dataclasses.replace(result, error=f"exit {code}: {tee.last}")
-    return result
+    results = []
+    for j in group.jobs:
+        result = run_result(j.spec, code, time.perf_counter() - start, group.log_path)
+        if not result.ok and tee.lost and tee.last:  # the log missed the error line: say it
+            result = dataclasses.replace(result, error=f"exit {code}: {tee.last}")
+        results.append(result)
+    return results
 
 
 class _LastLine(io.TextIOBase):
@@ -449,12 +454,17 @@ class _LastLine(io.TextIOBase):
         super().close()
 
 
-def _launch(group: JobGroup) -> None:
+def link_logs(group: JobGroup) -> None:
+    """Make the group's log folder; each run's own log name leads to its process's log."""
     group.log_path.parent.mkdir(parents=True, exist_ok=True)
-    for job in group.jobs:  # each run's own log name leads to its process's log
+    for job in group.jobs:
         if job.log_path != group.log_path:
             job.log_path.unlink(missing_ok=True)
             job.log_path.symlink_to(group.log_path.name)
+
+
+def _launch(group: JobGroup) -> None:
+    link_logs(group)
     with group.log_path.open("w") as fh:
         group.process = subprocess.Popen(command(group), stdout=fh, stderr=subprocess.STDOUT,
                                          stdin=subprocess.DEVNULL,
@@ -515,10 +525,10 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
     task per run on the cluster at ``address`` (None: a local Ray instance with ``jobs`` CPUs,
     default all), at most ``jobs`` runs in flight when given. ``device`` overrides the
     recipe's; a ``cuda`` run reserves ``gpus_per_run`` of a GPU on Ray.
-    ``seeds_per_process`` (local backend): seeds of a variant per process, stepped together
-    (None: enough to keep ``jobs`` processes busy; 1: a process per run). The Ray backend
-    runs one seed per task. ``threads``: torch threads per process (default: its share of
-    the cores when it holds several seeds, else 1)."""
+    ``seeds_per_process``: seeds of a variant per process (a Ray task), stepped together
+    (local backend, None: enough to keep ``jobs`` processes busy; Ray, None: 1, a task per
+    run on each CPU; 1: a process per run). ``threads``: torch threads per process (default:
+    its share of the cores when it holds several seeds, else 1; one on Ray)."""
     if backend not in BACKENDS:
         raise RcOfflineError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if jobs is not None and jobs < 1:
@@ -527,9 +537,9 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
         raise RcOfflineError(f"--threads must be >= 1, got {threads}")
     if seeds_per_process is not None and seeds_per_process < 1:
         raise RcOfflineError(f"--seeds-per-process must be >= 1, got {seeds_per_process}")
-    if backend == "ray" and (seeds_per_process or 1) > 1:
-        raise RcOfflineError("--seeds-per-process > 1 is for the local backend; the Ray "
-                             "backend runs one seed per task (drop the flag)")
+    if backend == "ray" and threads not in (None, 1):
+        raise RcOfflineError("--threads is for the local backend; a Ray task runs on one "
+                             "CPU with one torch thread (drop the flag)")
     if backend == "ray":
         from rc_offline.experiments import ray_backend
 
@@ -549,7 +559,8 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                 f"{f' at {address}' if address else ' (local instance)'}"
                 f"{f', {len(missing)} dataset(s) to collect first' if missing else ''}")
             results = ray_backend.execute(todo, missing, address=address, jobs=jobs,
-                                          gpus_per_run=gpus_per_run, log=log)
+                                          gpus_per_run=gpus_per_run, log=log,
+                                          seeds_per_process=seeds_per_process or 1)
         else:
             ensure_datasets(loaded, needed, datasets_dir, log)
             jobs = jobs or 1
