@@ -5,7 +5,8 @@ Each setting runs the same recipe variant and seeds into its own fresh runs fold
 ``--jobs 1``: ``alone`` is ``--seeds-per-process 1`` (today's rule: a process per run, one
 torch thread), ``alone-2t`` the same with two threads per process, ``together`` puts all
 seeds in one process with its default threads (the process's share of the cores: 2 here),
-``together-1t`` the same with ``--threads 1``. Reported: wall
+``together-1t`` the same with ``--threads 1``, ``together-glibc`` the default with glibc's
+malloc untuned (``RC_OFFLINE_MALLOC=glibc``). Reported: wall
 time of each ``rc-offline run`` (dataset already on disk), the speed-up over ``alone``, and
 each setting's mean final score (the seeds' trajectories agree up to fp32 round-off, so the
 scores should agree closely).
@@ -29,7 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SETTINGS = {"alone": ["--seeds-per-process", "1"],
             "alone-2t": ["--seeds-per-process", "1", "--threads", "2"],
-            "together": [], "together-1t": ["--threads", "1"]}
+            "together": [], "together-1t": ["--threads", "1"],
+            "together-glibc": []}  # with RC_OFFLINE_MALLOC=glibc: freed memory not kept
 
 
 def run(setting: str, args, runs: Path) -> tuple[float, list[float]]:
@@ -38,6 +40,8 @@ def run(setting: str, args, runs: Path) -> tuple[float, list[float]]:
            str(args.seeds), *updates, "--variants", args.variant, "--jobs", "1",
            "--runs-dir", str(runs), *SETTINGS[setting]]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    if setting.endswith("-glibc"):
+        env["RC_OFFLINE_MALLOC"] = "glibc"
     start = time.perf_counter()
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - start

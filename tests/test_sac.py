@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -214,7 +215,7 @@ import resource, sys, torch
 from rc_offline.agents.allocator import keep_freed_memory
 from rc_offline.agents.sac import SAC, Batch
 torch.set_num_threads(1)
-tuned = sys.argv[1] == "keep" and keep_freed_memory()
+tuned = keep_freed_memory()
 agent, g = SAC(10, 2, seeds=5), torch.Generator().manual_seed(0)
 def batch():
     return Batch(torch.randn(5, 256, 10, generator=g), torch.rand(5, 256, 2, generator=g),
@@ -232,13 +233,15 @@ print(tuned, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10)
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
 def test_learners_keep_freed_memory_instead_of_faulting_it_in():
     """Five stacked seeds free and reallocate 2.6 MB activations every update; with glibc's
-    defaults each update faults thousands of fresh pages in, with freed memory kept ~none."""
-    def faults(mode: str) -> tuple[str, float]:
-        out = subprocess.run([sys.executable, "-c", FAULTS_PER_UPDATE, mode], check=True,
+    defaults (RC_OFFLINE_MALLOC=glibc) each update faults thousands of fresh pages in, with
+    freed memory kept ~none."""
+    def faults(malloc: str) -> tuple[str, float]:
+        env = {**os.environ, "RC_OFFLINE_MALLOC": malloc}
+        out = subprocess.run([sys.executable, "-c", FAULTS_PER_UPDATE], check=True, env=env,
                              capture_output=True, text=True).stdout.split()
         return out[0], float(out[1])
 
-    tuned, kept = faults("keep")
+    tuned, kept = faults("")
     assert tuned == "True" and kept < 50, kept
-    _, default = faults("default")
-    assert default > 20 * max(kept, 1.0), (default, kept)
+    tuned, default = faults("glibc")
+    assert tuned == "False" and default > 20 * max(kept, 1.0), (default, kept)

@@ -9,7 +9,8 @@ threshold and no trimming, freed blocks stay on the heap and the next update reu
 The arithmetic is unchanged: only where the bytes live.
 
 The cost is memory: a process keeps its peak heap. Blocks of 32 MB and more (datasets,
-replay buffers) still come from ``mmap`` and go back when freed.
+replay buffers) still come from ``mmap`` and go back when freed. ``RC_OFFLINE_MALLOC=glibc``
+in the environment leaves malloc as glibc sets it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
+import os
 
 # mallopt parameters, from glibc's malloc.h
 M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
@@ -28,7 +30,9 @@ TOP_PAD = 64 << 20  # grow the heap in large steps: fewer brk calls, fewer first
 @functools.cache
 def keep_freed_memory() -> bool:
     """Tune glibc's malloc for the learner (once per process); False where there is no
-    glibc (macOS, musl), which is left as it is."""
+    glibc (macOS, musl) or ``RC_OFFLINE_MALLOC=glibc`` says not to."""
+    if os.environ.get("RC_OFFLINE_MALLOC") == "glibc":
+        return False
     name = ctypes.util.find_library("c")
     if name is None:
         return False
