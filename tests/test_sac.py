@@ -211,37 +211,49 @@ def test_advantage_weighted_bc_clones_the_actions_that_beat_the_policy():
 
 
 FAULTS_PER_UPDATE = """
-import resource, sys, torch
+import ctypes, resource, sys, torch
 from rc_offline.agents.allocator import keep_freed_memory
 from rc_offline.agents.sac import SAC, Batch
 torch.set_num_threads(1)
 tuned = keep_freed_memory()
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks",
+                "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+mallinfo2 = ctypes.CDLL("libc.so.6").mallinfo2
+mallinfo2.restype = MallInfo2
 agent, g = SAC(10, 2, seeds=5), torch.Generator().manual_seed(0)
 def batch():
     return Batch(torch.randn(5, 256, 10, generator=g), torch.rand(5, 256, 2, generator=g),
                  torch.randn(5, 256, generator=g), torch.randn(5, 256, 10, generator=g),
                  torch.zeros(5, 256))
-for _ in range(5):
+for _ in range(20):  # the heap grows to its working size
     agent.update(batch())
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-for _ in range(10):
+for _ in range(20):
     agent.update(batch())
-print(tuned, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10)
+faults = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20
+mapped = mallinfo2().hblkhd
+block = torch.empty(6 << 20)  # 24 MB: from mmap under glibc's defaults, else the heap
+mapped = (mallinfo2().hblkhd - mapped) >> 20
+del block
+print(tuned, mapped, faults)
 """
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc")
 def test_learners_keep_freed_memory_instead_of_faulting_it_in():
-    """Five stacked seeds free and reallocate 2.6 MB activations every update; with glibc's
-    defaults (RC_OFFLINE_MALLOC=glibc) each update faults thousands of fresh pages in, with
-    freed memory kept ~none."""
-    def faults(malloc: str) -> tuple[str, float]:
+    """Five stacked seeds free and reallocate 2.6 MB activations every update. With freed
+    memory kept, blocks under 32 MB come from the heap and an update faults few fresh pages
+    in (0-32 measured; 6100-7700 in this script under glibc's defaults);
+    RC_OFFLINE_MALLOC=glibc leaves the defaults (a 24 MB block is mmapped). The defaults'
+    count depends on the process's allocation history, so only the kept setting's is bound."""
+    def measure(malloc: str) -> tuple[str, int, float]:
         env = {**os.environ, "RC_OFFLINE_MALLOC": malloc}
         out = subprocess.run([sys.executable, "-c", FAULTS_PER_UPDATE], check=True, env=env,
                              capture_output=True, text=True).stdout.split()
-        return out[0], float(out[1])
+        return out[0], int(out[1]), float(out[2])
 
-    tuned, kept = faults("")
-    assert tuned == "True" and kept < 50, kept
-    tuned, default = faults("glibc")
-    assert tuned == "False" and default > 20 * max(kept, 1.0), (default, kept)
+    tuned, mapped, faults = measure("")
+    assert (tuned, mapped) == ("True", 0) and faults < 500, faults
+    tuned, mapped, _ = measure("glibc")
+    assert (tuned, mapped) == ("False", 24)
