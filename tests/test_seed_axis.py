@@ -435,8 +435,9 @@ def test_run_refuses_bad_seeds_per_process(tmp_path):
     loaded = tiny_recipe(tmp_path)
     with pytest.raises(RcOfflineError, match="--seeds-per-process must be >= 1"):
         runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=0)
-    with pytest.raises(RcOfflineError, match="local backend"):
-        runner.run_recipe(loaded, tmp_path / "runs", seeds_per_process=2, backend="ray")
+    with pytest.raises(RcOfflineError, match="--threads is for the local backend"):
+        runner.run_recipe(loaded, tmp_path / "runs", threads=2, backend="ray")
+    assert not (tmp_path / "runs").exists()
 
 
 def test_interrupted_group_resumes_as_a_group(tmp_path):

@@ -1,12 +1,14 @@
 """Keep freed tensor memory in the process, so a learner does not fault its pages in again.
 
 A SAC update allocates and frees the same tensors every time: 0.26-2.6 MB activations and
-gradients at batch 256. glibc serves blocks that large with ``mmap`` and hands them back
-to the kernel on ``free`` (or trims the heap top), so every update faults fresh, zeroed
-pages in: ~800 minor faults per update for one seed, ~6800 for five stacked seeds
-(``benchmarks/profile_sac.py``), a quarter of a stacked update's time. With a fixed mmap
-threshold and no trimming, freed blocks stay on the heap and the next update reuses them.
-The arithmetic is unchanged: only where the bytes live.
+gradients at batch 256. Depending on the process's allocation history, glibc serves blocks
+that large with ``mmap`` and hands them back to the kernel on ``free`` (or trims the heap
+top), so every update faults fresh, zeroed pages in: ~7000 minor faults per update for five
+stacked seeds in ``benchmarks/profile_sac.py``, a quarter of its time, while a transfer run's
+start-up happens to leave glibc's dynamic threshold high enough that it does not (measured
+end to end in docs/BENCHMARKS.md, ninth session). With a fixed mmap threshold and no
+trimming, freed blocks stay on the heap and the next update reuses them, whatever came
+before. The arithmetic is unchanged: only where the bytes live.
 
 The cost is memory: a process keeps its peak heap. Blocks of 32 MB and more (datasets,
 replay buffers) still come from ``mmap`` and go back when freed. ``RC_OFFLINE_MALLOC=glibc``

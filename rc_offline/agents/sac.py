@@ -176,6 +176,27 @@ def linear_layout(tensor: Tensor, bias: bool) -> Tensor:
 SeedSlices = dict[str, tuple[Tensor, "int | slice"]]  # checkpoint name -> (stacked, index)
 
 
+def sequential_slices(net: EnsembleMLP, prefix: str, seed: int) -> SeedSlices:
+    """Seed ``seed``'s layers of ``net`` under ``nn.Sequential``'s names (Linear, ReLU, ...:
+    ``{prefix}0.weight``, ``{prefix}0.bias``, ``{prefix}2.weight``, ...), ``nn.Linear``'s
+    layout."""
+    out: SeedSlices = {}
+    for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+        out[f"{prefix}{2 * i}.weight"] = (linear_layout(w, bias=False), seed)
+        out[f"{prefix}{2 * i}.bias"] = (linear_layout(b, bias=True), seed)
+    return out
+
+
+def moment_slices(optim, prefix: str, seed: int) -> SeedSlices:
+    """Seed ``seed``'s Adam moments of weight-then-bias parameters in ``nn.Linear``'s
+    layout: ``{prefix}{i}.exp_avg`` and ``.exp_avg_sq``."""
+    out: SeedSlices = {}
+    for i, (m, v) in enumerate(zip(optim.exp_avg, optim.exp_avg_sq, strict=True)):
+        out[f"{prefix}{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
+        out[f"{prefix}{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
+    return out
+
+
 def read_seed(slices: SeedSlices) -> dict[str, Tensor]:
     """One seed's checkpoint tensors from its slices of the stacked ones."""
     return {name: tensor[index] for name, (tensor, index) in slices.items()}

@@ -26,8 +26,9 @@ from rc_offline.agents.sac import (
     EnsembleMLP,
     SeedSlices,
     StackMember,
-    linear_layout,
+    moment_slices,
     read_seed,
+    sequential_slices,
     write_seed,
 )
 from rc_offline.config import spec
@@ -239,17 +240,11 @@ class DomainClassifiers:
     def _seed_slices(self, seed: int) -> SeedSlices:
         """Checkpoint name -> (stacked tensor, index) in the layout checkpoints have always
         had: ``nn.Sequential`` names, ``nn.Linear``'s weights and biases."""
-        out: SeedSlices = {}
-        for prefix, net in (("q_sa", self.q_sa), ("q_sas", self.q_sas)):
-            for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
-                out[f"{prefix}.{2 * i}.weight"] = (linear_layout(w, bias=False), seed)
-                out[f"{prefix}.{2 * i}.bias"] = (linear_layout(b, bias=True), seed)
+        out = sequential_slices(self.q_sa, "q_sa.", seed) | sequential_slices(
+            self.q_sas, "q_sas.", seed)
         for name in ("mean_sa", "std_sa", "mean_sas", "std_sas"):
             out[f"input.{name}"] = (getattr(self, name)[:, 0], seed)
-        for i, (m, v) in enumerate(zip(self.optim.exp_avg, self.optim.exp_avg_sq, strict=True)):
-            out[f"optim.{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
-            out[f"optim.{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
-        return out
+        return out | moment_slices(self.optim, "optim.", seed)
 
     def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
         out = read_seed(self._seed_slices(seed))

@@ -19,8 +19,9 @@ from rc_offline.agents.sac import (
     EnsembleMLP,
     SeedSlices,
     StackMember,
-    linear_layout,
+    moment_slices,
     read_seed,
+    sequential_slices,
     write_seed,
 )
 from rc_offline.cards import TaskCard, load_task
@@ -168,16 +169,10 @@ class RewardModel:
 
     def _seed_slices(self, seed: int) -> SeedSlices:
         """Checkpoint name -> (stacked tensor, index): ``nn.Sequential`` names, as before."""
-        out: SeedSlices = {}
-        for i, (w, b) in enumerate(zip(self.net.weights, self.net.biases, strict=True)):
-            out[f"{2 * i}.weight"] = (linear_layout(w, bias=False), seed)
-            out[f"{2 * i}.bias"] = (linear_layout(b, bias=True), seed)
+        out = sequential_slices(self.net, "", seed)
         out["input_mean"] = (self.input_mean[:, 0], seed)
         out["input_std"] = (self.input_std[:, 0], seed)
-        for i, (m, v) in enumerate(zip(self.optim.exp_avg, self.optim.exp_avg_sq, strict=True)):
-            out[f"optim.{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
-            out[f"optim.{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
-        return out
+        return out | moment_slices(self.optim, "optim.", seed)
 
     def state_dict(self, seed: int = 0) -> dict[str, Tensor]:
         out = read_seed(self._seed_slices(seed)) | self.optim.step_state("optim.")

@@ -140,7 +140,7 @@ class TransferRun:
         self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
         self.seed_slot = seeds or alone()
         torch.set_num_threads(config.threads)
-        keep_freed_memory()  # ~a quarter of a stacked update was page faults
+        keep_freed_memory()  # speed must not hang on how glibc's malloc adapted so far
         torch.manual_seed(seed)
         self.device = resolve_device(config.device)
         self.generator = torch.Generator(device=self.device).manual_seed(seed)
