@@ -406,6 +406,37 @@ def test_busy_cores_sees_a_spinning_neighbour():
         spinner.wait()
 
 
+@pytest.mark.skipif((os.cpu_count() or 1) < 2 or not Path("/proc/stat").exists(),
+                    reason="needs two cores and /proc/stat")
+def test_a_run_gives_its_second_thread_back_to_a_neighbour_that_starts_later():
+    """Two threads beside a busy process collapse; a neighbour that starts after the run
+    chose its threads takes one back, and leaving gives it back. The run's own work is not
+    a neighbour."""
+    from rc_offline.transfer.threads import NeighbourWatch
+
+    lines: list[str] = []
+    torch.set_num_threads(2)
+    try:
+        watch = NeighbourWatch(2, every_s=0.0, log=lines.append)
+        start = time.monotonic()
+        while time.monotonic() - start < 0.8:  # busy here, in this process
+            pass
+        assert watch.check() == 2 and not lines
+        spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            time.sleep(1.0)
+            assert watch.check() == 1 and torch.get_num_threads() == 1
+        finally:
+            spinner.kill()
+            spinner.wait()
+        time.sleep(1.0)
+        assert watch.check() == 2 and torch.get_num_threads() == 2
+        assert len(lines) == 2 and lines[0].endswith("1 torch thread(s) now"), lines
+        assert NeighbourWatch(1, every_s=0.0).check() == 2  # one thread: nothing to watch
+    finally:
+        torch.set_num_threads(1)
+
+
 def test_run_puts_a_variants_seeds_in_one_process(tmp_path, monkeypatch):
     loaded = tiny_recipe(tmp_path, seeds=2)
     launched = []

@@ -1,14 +1,17 @@
-"""``rc-offline run --backend ray``: every (variant, seed) run is a Ray task.
+"""``rc-offline run --backend ray``: every (variant, seed) run is a Ray task, or with
+``--seeds-per-process K`` every group of K seeds of a variant (stepped together, the seed
+axis).
 
 What a run is stays in ``runner.py``: a run task calls :func:`runner.run_in_this_process`,
-the same ``rc-offline transfer`` arguments (:func:`runner.transfer_args`) the local backend's
+the same ``rc-offline transfer`` arguments (:func:`runner.group_args`) the local backend's
 child process gets, through the CLI's own ``main``, in the Ray worker (one CPU, one torch
 thread; ``gpus_per_run`` of a GPU when the run's device is ``cuda``).
 
 Faults. Ray re-runs a task whose worker died (SIGKILL, OOM killer, node removed) up to
 :data:`MAX_RETRIES` times; the task asks :func:`runner.decide_mode` again when it starts, so
 a retry resumes from the run's last checkpoint in its ``.partial`` directory, which resumes
-to the uninterrupted result (``tests/test_reliability_resume.py``). A user error is not an
+to the uninterrupted result (``tests/test_reliability_resume.py``); a group's runs whose
+checkpoints stand at the same update resume together. A user error is not an
 exception here: the CLI turns it into exit 2 and one line, the task returns that as a failed
 :class:`RunResult`, and nothing else is retried either (``retry_exceptions=False``).
 

@@ -326,21 +326,15 @@ def group_args(group: JobGroup) -> list[str]:
 def busy_cores(interval: float = 0.3) -> float:
     """How many cores other processes keep busy now: the machine's non-idle CPU time over
     ``interval`` seconds (``/proc/stat``), in cores; 0.0 where that cannot be read."""
-    def sample() -> tuple[int, int]:
-        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
-        return sum(fields[:8]), idle
+    from rc_offline.transfer.threads import cpu_jiffies
 
-    try:
-        total0, idle0 = sample()
-        time.sleep(interval)
-        total1, idle1 = sample()
-    except (OSError, ValueError, IndexError):
+    first = cpu_jiffies()
+    time.sleep(interval)
+    second = cpu_jiffies()
+    if first is None or second is None or second[0] <= first[0]:
         return 0.0
-    elapsed = total1 - total0
-    if elapsed <= 0:
-        return 0.0
-    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / elapsed)
+    (total0, idle0), (total1, idle1) = first, second
+    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / (total1 - total0))
 
 
 def thread_share(jobs: int, processes: int, busy: float = 0.0) -> int:

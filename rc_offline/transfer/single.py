@@ -46,6 +46,7 @@ from rc_offline.transfer.seeds import (
     lockstep,
 )
 from rc_offline.transfer.sources import SourceData, load_sources
+from rc_offline.transfer.threads import NeighbourWatch
 
 CLASSIFIER_FEATURES = {"robot": list(ROBOT_STATE), "invariant": list(INVARIANT_STATE),
                        "all": list(range(OBS_DIM))}
@@ -666,6 +667,13 @@ def _csv_value(value) -> str | float:
     return float(value) if isinstance(value, float) and math.isfinite(value) else str(value)
 
 
+def _note(line: str) -> None:
+    """A line on stderr above the progress bar, not through it."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(line, file=sys.stderr)
+
+
 def _progress(total: int, initial: int, enabled: bool):
     from tqdm.auto import tqdm
 
@@ -698,11 +706,14 @@ def run_together(runs: list[TransferRun], streams: SeedStreams | None) -> list[d
     for k, run in enumerate(runs):
         with active(streams, k):
             run.begin()
+    # several threads: give them back if another process takes a core meanwhile
+    watch = NeighbourWatch(runs[0].config.threads, log=_note)
     while not runs[0].finished:
         metrics = lockstep([run.step_requests() for run in runs], streams)
         for k, run in enumerate(runs):
             with active(streams, k):
                 run.after_update(metrics[k])
+        watch.check()
     summaries = []
     for k, run in enumerate(runs):
         with active(streams, k):

@@ -1,0 +1,86 @@
+"""Torch threads against the machine's load, while a run goes on.
+
+A process of stacked seeds may start with two torch threads on an idle machine (the runner's
+choice, or ``--threads``). Two threads beside a process that keeps a core busy run 20-40x
+slower than one (docs/BENCHMARKS.md, ``bench_sac.py --busy``), and a neighbour that starts
+after the run did is not seen by the choice at start. :class:`NeighbourWatch` looks again
+every few seconds: the machine's busy CPU time (``/proc/stat``) less this process's own
+(``getrusage``) is what the others use, and the run keeps one thread per core they leave.
+How many threads a run uses does not change what it computes (the V5a runs of
+docs/BENCHMARKS.md give the same scores on one thread and on two).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+
+def cpu_jiffies() -> tuple[int, int] | None:
+    """The machine's (total, idle) CPU time so far, in jiffies summed over its cores; None
+    where ``/proc/stat`` cannot be read."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    if len(fields) < 4:
+        return None
+    return sum(fields[:8]), fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+
+
+def own_cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+class NeighbourWatch:
+    """Keeps torch's threads at most ``threads``, one per core other processes leave free
+    (a core counts as theirs when they keep it at least half busy, and as free again when
+    under a quarter), checked every ``every_s`` seconds by :meth:`check`. Does nothing for a
+    single thread."""
+
+    def __init__(self, threads: int, every_s: float = 10.0, log=None):
+        self.threads, self.every_s = threads, every_s
+        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.cores = os.cpu_count() or 1
+        self.last = self._sample() if threads > 1 else None
+
+    @staticmethod
+    def _sample() -> tuple[float, int, int, float] | None:
+        jiffies = cpu_jiffies()
+        return None if jiffies is None else (time.monotonic(), *jiffies, own_cpu_seconds())
+
+    def others(self, since: tuple[float, int, int, float],
+               now: tuple[float, int, int, float]) -> float:
+        """Cores other processes kept busy between two samples."""
+        (t0, total0, idle0, own0), (t1, total1, idle1, own1) = since, now
+        if total1 <= total0 or t1 <= t0:
+            return 0.0
+        busy = self.cores * (1.0 - (idle1 - idle0) / (total1 - total0))
+        return max(0.0, busy - (own1 - own0) / (t1 - t0))
+
+    def check(self) -> int:
+        """Set the threads for the load since the last check (at most every ``every_s``);
+        returns torch's thread count."""
+        if self.last is None or time.monotonic() - self.last[0] < self.every_s:
+            return torch.get_num_threads()
+        now = self._sample()
+        if now is None:
+            return torch.get_num_threads()
+        others, self.last = self.others(self.last, now), now
+        current = torch.get_num_threads()
+        # a core is theirs once they keep it half busy, and free again under a quarter busy,
+        # so a neighbour near one half does not flip the threads at every check
+        taken = math.floor(others + (0.75 if current < self.threads else 0.5))
+        wanted = max(1, min(self.threads, self.cores - taken))
+        if wanted != current:
+            self.log(f"other processes keep {others:.1f} of {self.cores} cores busy: "
+                     f"{wanted} torch thread(s) now")
+            torch.set_num_threads(wanted)
+        return wanted
