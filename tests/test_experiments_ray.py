@@ -77,14 +77,20 @@ def ray_address():
     # Ray reads RAY_AUTH_MODE when it is first imported; CI installs rc-offline[ray], so a
     # missing Ray fails here rather than skipping
     import ray  # noqa: F401
-    output = []
-    for line in proc.stdout:  # --block: it prints this once the cluster is up
-        output.append(line)
-        if "Ray runtime started" in line:
-            break
-    else:
-        pytest.fail("ray start failed:\n" + "".join(output[-30:]))
-    threading.Thread(target=proc.stdout.read, daemon=True).start()  # never block its pipe
+    output, up = [], threading.Event()
+
+    def read() -> None:  # never block on its pipe; --block prints this once the cluster is up
+        for line in proc.stdout:
+            output.append(line)
+            if "Ray runtime started" in line:
+                up.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    if not up.wait(timeout=180):  # a start that died or hangs fails here instead of waiting
+        proc.kill()
+        patch.undo()
+        shutil.rmtree(temp, ignore_errors=True)
+        pytest.fail("ray start did not come up in 180 s:\n" + "".join(output[-30:]))
     try:
         yield f"127.0.0.1:{port}"
     finally:
