@@ -291,14 +291,14 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
                     done = [RunResult(job.spec, False, time.perf_counter() - since, error=done,
                                       attempts=attempts) for job in group.jobs]
                 running = _running(in_flight, started, slots)
-                waiting = _runs(queue) + _runs(g for g, _ in in_flight.values()) - running
+                waiting = _waiting(queue, in_flight, running)
                 for result in done:
                     results.append(result)
                     progress.finished(result, running, waiting)
                 last_line = time.perf_counter()
             if in_flight and time.perf_counter() - last_line > HEARTBEAT_S:
                 running = _running(in_flight, _started(ray, board), slots)
-                waiting = _runs(queue) + _runs(g for g, _ in in_flight.values()) - running
+                waiting = _waiting(queue, in_flight, running)
                 log(f"[{len(results)}/{total}] {progress.status(running, waiting)}")
                 last_line = time.perf_counter()
         for ref, what in collecting.items():  # done before the last run that read them
@@ -338,6 +338,11 @@ def _started(ray: ModuleType, board) -> dict[str, int] | None:
 
 def _runs(groups) -> int:
     return sum(len(g.jobs) for g in groups)
+
+
+def _waiting(queue: deque, in_flight: dict, running: int) -> int:
+    """Runs not started yet: queued, or in flight but waiting for a CPU or a dataset."""
+    return _runs(queue) + _runs(g for g, _ in in_flight.values()) - running
 
 
 def _running(in_flight: dict, started: dict[str, int] | None, slots: int) -> int:

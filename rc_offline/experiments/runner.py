@@ -38,6 +38,7 @@ from rc_offline.experiments.recipes import DatasetSpec, LoadedRecipe, RunSpec
 from rc_offline.locks import lock_pid, pid_alive
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.rundir import PARTIAL, live_writer
+from rc_offline.transfer.threads import busy_between, cores_taken, cpu_jiffies
 
 Log = Callable[[str], None]
 POLL_S = 0.2
@@ -326,21 +327,16 @@ def group_args(group: JobGroup) -> list[str]:
 def busy_cores(interval: float = 0.3) -> float:
     """How many cores other processes keep busy now: the machine's non-idle CPU time over
     ``interval`` seconds (``/proc/stat``), in cores; 0.0 where that cannot be read."""
-    from rc_offline.transfer.threads import cpu_jiffies
-
     first = cpu_jiffies()
     time.sleep(interval)
     second = cpu_jiffies()
-    if first is None or second is None or second[0] <= first[0]:
-        return 0.0
-    (total0, idle0), (total1, idle1) = first, second
-    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / (total1 - total0))
+    return 0.0 if first is None or second is None else busy_between(first, second)
 
 
 def thread_share(jobs: int, processes: int, busy: float = 0.0) -> int:
     """Torch threads for each of ``min(jobs, processes)`` concurrent processes: the free
     cores split evenly, a core counted as taken when others keep it at least half busy."""
-    free = (os.cpu_count() or 1) - math.floor(busy + 0.5)
+    free = (os.cpu_count() or 1) - cores_taken(busy)
     return max(1, free // max(1, min(jobs, processes)))
 
 

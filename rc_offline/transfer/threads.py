@@ -34,6 +34,21 @@ def cpu_jiffies() -> tuple[int, int] | None:
     return sum(fields[:8]), fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
 
 
+def busy_between(first: tuple[int, int], second: tuple[int, int]) -> float:
+    """Cores the machine kept busy between two :func:`cpu_jiffies` samples (0.0 if no time
+    passed)."""
+    (total0, idle0), (total1, idle1) = first, second
+    if total1 <= total0:
+        return 0.0
+    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / (total1 - total0))
+
+
+def cores_taken(busy: float, free_below: float = 0.5) -> int:
+    """Whole cores counted as others' when they keep ``busy`` cores busy: the last one counts
+    once its share is at least ``1 - free_below`` (half busy by default)."""
+    return math.floor(busy + free_below)
+
+
 def own_cpu_seconds() -> float:
     usage = resource.getrusage(resource.RUSAGE_SELF)
     return usage.ru_utime + usage.ru_stime
@@ -59,11 +74,10 @@ class NeighbourWatch:
     def others(self, since: tuple[float, int, int, float],
                now: tuple[float, int, int, float]) -> float:
         """Cores other processes kept busy between two samples."""
-        (t0, total0, idle0, own0), (t1, total1, idle1, own1) = since, now
-        if total1 <= total0 or t1 <= t0:
+        (t0, *jiffies0, own0), (t1, *jiffies1, own1) = since, now
+        if t1 <= t0:
             return 0.0
-        busy = self.cores * (1.0 - (idle1 - idle0) / (total1 - total0))
-        return max(0.0, busy - (own1 - own0) / (t1 - t0))
+        return max(0.0, busy_between(jiffies0, jiffies1) - (own1 - own0) / (t1 - t0))
 
     def check(self) -> int:
         """Set the threads for the load since the last check (at most every ``every_s``);
@@ -77,7 +91,7 @@ class NeighbourWatch:
         current = torch.get_num_threads()
         # a core is theirs once they keep it half busy, and free again under a quarter busy,
         # so a neighbour near one half does not flip the threads at every check
-        taken = math.floor(others + (0.75 if current < self.threads else 0.5))
+        taken = cores_taken(others, 0.75 if current < self.threads else 0.5)
         wanted = max(1, min(self.threads, self.cores - taken))
         if wanted != current:
             self.log(f"other processes keep {others:.1f} of {self.cores} cores busy: "
