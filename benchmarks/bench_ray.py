@@ -2,8 +2,10 @@
 
 Throughput: the fixed recipe of ``bench_jobs.py`` (2 target-only variants x 2 seeds = 4 real
 transfer runs of ``--updates`` updates) runs, one after the other in this one invocation,
-through the local pool with ``--jobs 1`` and ``--jobs 2`` and through a local Ray instance
-with 1 and 2 CPUs (1 and 2 Ray workers; the instance's start and shutdown are timed too).
+through the local pool with ``--jobs 1`` (a process per run, then the default: a variant's
+two seeds stacked in one process) and ``--jobs 2``, and through a local Ray instance with 1
+and 2 CPUs (1 and 2 Ray workers; the instance's start and shutdown are timed too), the
+latter also with ``--seeds-per-process 2`` (one task per variant, its seeds stacked).
 Each prints wall time and runs per hour; the machine's own parallel ceiling (two busy loops
 at once) is printed first, since other work may share the cores.
 
@@ -58,10 +60,24 @@ def load_line() -> str:
 
 
 # -- throughput -------------------------------------------------------------------------------
-def timed(recipe: Path, runs: Path, backend: str, jobs: int) -> float:
+# (backend, jobs, seeds per process; None: the backend's default)
+SETTINGS = (("local", 1, 1), ("local", 1, None), ("local", 2, None), ("ray", 1, None),
+            ("ray", 2, None), ("ray", 2, 2))
+
+
+def setting_name(backend: str, jobs: int, seeds_per_process: int | None) -> str:
+    grouped = "" if seeds_per_process is None else f", --seeds-per-process {seeds_per_process}"
+    if backend == "local":
+        return f"local pool, --jobs {jobs}{grouped}"
+    return f"Ray, {jobs} worker(s){grouped}"
+
+
+def timed(recipe: Path, runs: Path, backend: str, jobs: int,
+          seeds_per_process: int | None) -> float:
     loaded = load_recipe(recipe)
     start = time.perf_counter()
-    result = run_recipe(loaded, runs, jobs=jobs, backend=backend, log=lambda line: None)
+    result = run_recipe(loaded, runs, jobs=jobs, backend=backend, log=lambda line: None,
+                        seeds_per_process=seeds_per_process)
     wall = time.perf_counter() - start
     if result.failed or len(result.results) != 4:
         raise SystemExit(f"{backend} {jobs}: runs failed: {[r.error for r in result.failed]}")
@@ -70,24 +86,22 @@ def timed(recipe: Path, runs: Path, backend: str, jobs: int) -> float:
 
 def throughput(updates: int, rounds: int) -> None:
     print(f"throughput: 4 target-only runs x {updates} updates per setting", flush=True)
-    settings = [("local", 1), ("local", 2), ("ray", 1), ("ray", 2)]
-    walls: dict[tuple[str, int], list[float]] = collections.defaultdict(list)
+    walls: dict[tuple[str, int, int | None], list[float]] = collections.defaultdict(list)
     with tempfile.TemporaryDirectory(prefix="bench-ray-") as tmp:
         recipe = tiny_recipe(Path(tmp), updates)
         for r in range(rounds):
             print(f"round {r}: machine ceiling (2 busy loops at once): {ceiling():.2f}x; "
                   f"{load_line()}", flush=True)
-            for backend, jobs in settings:
-                wall = timed(recipe, Path(tmp) / f"runs-{r}-{backend}-{jobs}", backend, jobs)
-                walls[backend, jobs].append(wall)
-                what = f"--jobs {jobs}" if backend == "local" else f"ray, {jobs} worker(s)"
-                print(f"round {r}: {what:18s} {wall:6.1f} s  {4 / wall * 3600:6.0f} runs/hour",
-                      flush=True)
+            for setting in SETTINGS:
+                runs = Path(tmp) / f"runs-{r}-{'-'.join(map(str, setting))}"
+                wall = timed(recipe, runs, *setting)
+                walls[setting].append(wall)
+                print(f"round {r}: {setting_name(*setting):44s} {wall:6.1f} s  "
+                      f"{4 / wall * 3600:6.0f} runs/hour", flush=True)
     print("| setting | wall s | runs/hour |\n|---|---|---|")
-    for (backend, jobs), w in walls.items():
+    for setting, w in walls.items():
         best = min(w)
-        name = f"local pool, --jobs {jobs}" if backend == "local" else f"Ray, {jobs} worker(s)"
-        print(f"| {name} | {best:.1f} | {4 / best * 3600:.0f} |")
+        print(f"| {setting_name(*setting)} | {best:.1f} | {4 / best * 3600:.0f} |")
 
 
 # -- plan -------------------------------------------------------------------------------------

@@ -8,11 +8,19 @@ the critic and actor losses compiled with inductor against eager, interleaved ro
 
 ``--seeds K`` profiles a learner of K stacked seeds (each its own batch) and also gives the
 shares of ReLU backward and of copies, the element-wise work that grows with K.
+
+``--floor`` times, one by one on warm inputs, every matmul an update does (the shapes of the
+learner's own layers), the element-wise passes no unfused implementation can skip (ReLU
+forward and backward, bias gradients, the fused Adam steps, Polyak averaging) and the fixed
+cost of an update (the same update on 8-wide layers and 8 samples). Their sum is the fastest
+update these kernels allow, given as a share of the core's fp32 limit: the ceiling of the
+issue-15 target on this machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import sys
 import time
@@ -23,7 +31,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sac import update_flops  # noqa: E402
+from bench_sac import matmul_gflops, update_flops  # noqa: E402
 
 from rc_offline.agents.allocator import keep_freed_memory  # noqa: E402
 from rc_offline.agents.sac import SAC, Batch, SACConfig  # noqa: E402
@@ -40,9 +48,9 @@ def replay() -> dict[str, torch.Tensor]:
             "next_obs": torch.randn(BUFFER, 10, generator=g)}
 
 
-def stepper(agent: SAC, buf: dict[str, torch.Tensor]):
+def stepper(agent: SAC, buf: dict[str, torch.Tensor], batch: int = BATCH):
     def step() -> None:
-        i = torch.randint(BUFFER, (BATCH,) if agent.seeds == 1 else (agent.seeds, BATCH))
+        i = torch.randint(BUFFER, (batch,) if agent.seeds == 1 else (agent.seeds, batch))
         agent.update(Batch(buf["obs"][i], buf["action"][i], buf["reward"][i],
                            buf["next_obs"][i], buf["done"][i]))
     return step
@@ -124,6 +132,78 @@ def profile(updates: int, seeds: int = 1) -> None:
               f"{seeds * update_flops() / seconds / 1e9:.0f} GFLOP/s")
 
 
+def best_ms(fn, reps: int = 30) -> float:
+    """Best of 3 mean wall times of ``fn`` in ms, after a warm-up (its inputs stay warm)."""
+    for _ in range(5):
+        fn()
+    best = math.inf
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.perf_counter() - start) / reps)
+    return 1e3 * best
+
+
+def net_floor(net, passes: int, backwards: tuple[tuple[bool, bool], ...]) -> dict[str, float]:
+    """ms per update of one stacked network's unavoidable kernels: ``passes`` forward
+    passes (one ``baddbmm`` and, on hidden layers, an in-place ReLU each) and one backward
+    per ``(weight_grads, input_grad)`` entry (weight and bias gradients where asked, the
+    input gradient of every layer but the first unless asked, ReLU backward per hidden)."""
+    members, shapes = net.members, net.layer_shapes()
+    x = [torch.randn(members, BATCH, n) for n in net.sizes]
+    w = [torch.randn(members, a, b) for a, b in shapes]
+    bias = [torch.randn(members, 1, b) for _, b in shapes]
+    matmul = elementwise = 0.0
+    for i in range(len(shapes)):
+        matmul += passes * best_ms(lambda i=i: torch.baddbmm(bias[i], x[i], w[i]))
+    for h in x[1:-1]:  # hidden activations
+        elementwise += passes * best_ms(h.relu_)
+    for weight_grads, input_grad in backwards:
+        for i in range(len(shapes)):
+            g = x[i + 1]
+            if weight_grads:
+                matmul += best_ms(lambda i=i, g=g: x[i].transpose(1, 2).bmm(g))
+                elementwise += best_ms(lambda g=g: g.sum(1, keepdim=True))
+            if i > 0 or input_grad:
+                matmul += best_ms(lambda i=i, g=g: g.bmm(w[i].transpose(1, 2)))
+        for h in x[1:-1]:
+            elementwise += best_ms(lambda h=h: torch.ops.aten.threshold_backward(h, h, 0.0))
+    return {"matmul": matmul, "elementwise": elementwise}
+
+
+def floor(seeds: int) -> None:
+    """The fastest update the learner's kernels allow, against the core's fp32 limit."""
+    agent = SAC(10, 2, SACConfig(), seeds=seeds)
+    # critics: target, online and the actor's pass forward; the critic loss's backward
+    # (weights) and the actor loss's (the action's input gradient only); actor: two forward
+    # passes (next and current observations), one backward (weights)
+    critic = net_floor(agent.critic.net, 3, ((True, False), (False, True)))
+    actor = net_floor(agent.actor.net, 2, ((True, False),))
+    for optim in (agent.critic_optim, agent.actor_optim, agent.alpha_optim):
+        grads = [torch.zeros_like(p) for p in optim.params]
+        actor["elementwise"] += best_ms(lambda o=optim, g=grads: o.step(g))
+    actor["elementwise"] += best_ms(lambda: torch._foreach_lerp_(
+        agent._target_params, agent._critic_params, 0.005))
+    measured = best_ms(stepper(agent, replay()), reps=20)
+    # the same update on 8-wide layers and 8 samples: what it costs whatever the sizes
+    # (Python, dispatch, autograd bookkeeping), the part no kernel fusion removes
+    tiny = SAC(10, 2, SACConfig(hidden_sizes=(8, 8)), seeds=seeds)
+    fixed = best_ms(stepper(tiny, replay(), batch=8), reps=50)
+    matmul, elementwise = critic["matmul"] + actor["matmul"], (critic["elementwise"]
+                                                               + actor["elementwise"])
+    limit_ms = 1e3 * seeds * update_flops() / (matmul_gflops("cpu") * 1e9)
+
+    def share(ms: float) -> str:
+        return f"{ms:.2f} ({100 * limit_ms / ms:.0f}%)"
+
+    print(f"{seeds} seed(s), ms per stacked update (share of the fp32 limit): limit "
+          f"{limit_ms:.2f}; matmuls alone {share(matmul)}; + fixed cost per update "
+          f"{fixed:.2f} = {share(matmul + fixed)}; + unavoidable element-wise passes "
+          f"{elementwise:.2f} = floor {share(matmul + fixed + elementwise)}; measured update "
+          f"{share(measured)}")
+
+
 def compare_compile(rounds: int = 4, steps: int = 100, seeds: int = 1) -> None:
     buf = replay()
     eager = stepper(SAC(10, 2, SACConfig(), seeds=seeds), buf)
@@ -153,6 +233,8 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=50)
     parser.add_argument("--compile", action="store_true", help="also time torch.compile")
     parser.add_argument("--seeds", type=int, default=1, help="stacked seeds (the seed axis)")
+    parser.add_argument("--floor", action="store_true",
+                        help="also time the update's unavoidable kernels one by one")
     parser.add_argument("--glibc-defaults", action="store_true",
                         help="leave malloc untuned (rc-offline's learners keep freed memory)")
     args = parser.parse_args()
@@ -161,6 +243,8 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     profile(args.updates, args.seeds)
+    if args.floor:
+        floor(args.seeds)
     if args.compile:
         compare_compile(seeds=args.seeds)
     print(f"command: `python benchmarks/profile_sac.py {' '.join(sys.argv[1:])}`".rstrip())

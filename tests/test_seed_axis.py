@@ -408,16 +408,18 @@ def test_busy_cores_sees_a_spinning_neighbour():
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2 or not Path("/proc/stat").exists(),
                     reason="needs two cores and /proc/stat")
-def test_a_run_gives_its_second_thread_back_to_a_neighbour_that_starts_later():
+def test_a_run_gives_its_second_thread_back_to_a_neighbour_that_starts_later(monkeypatch):
     """Two threads beside a busy process collapse; a neighbour that starts after the run
     chose its threads takes one back, and leaving gives it back. The run's own work is not
-    a neighbour."""
+    a neighbour. RC_OFFLINE_NEIGHBOUR_WATCH=off keeps the threads."""
     from rc_offline.transfer.threads import NeighbourWatch
 
     lines: list[str] = []
     torch.set_num_threads(2)
     try:
         watch = NeighbourWatch(2, every_s=0.0, log=lines.append)
+        monkeypatch.setenv("RC_OFFLINE_NEIGHBOUR_WATCH", "off")
+        fixed = NeighbourWatch(2, every_s=0.0, log=lines.append)
         start = time.monotonic()
         while time.monotonic() - start < 0.8:  # busy here, in this process
             pass
@@ -425,6 +427,7 @@ def test_a_run_gives_its_second_thread_back_to_a_neighbour_that_starts_later():
         spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
         try:
             time.sleep(1.0)
+            assert fixed.check() == 2 and not lines
             assert watch.check() == 1 and torch.get_num_threads() == 1
         finally:
             spinner.kill()

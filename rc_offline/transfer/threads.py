@@ -8,6 +8,8 @@ every few seconds: the machine's busy CPU time (``/proc/stat``) less this proces
 (``getrusage``) is what the others use, and the run keeps one thread per core they leave.
 How many threads a run uses does not change what it computes (the V5a runs of
 docs/BENCHMARKS.md give the same scores on one thread and on two).
+``RC_OFFLINE_NEIGHBOUR_WATCH=off`` keeps the threads a run starts with (what the watch is
+worth is measured by ``benchmarks/bench_seed_axis.py --neighbour-after``).
 """
 
 from __future__ import annotations
@@ -58,13 +60,14 @@ class NeighbourWatch:
     """Keeps torch's threads at most ``threads``, one per core other processes leave free
     (a core counts as theirs when they keep it at least half busy, and as free again when
     under a quarter), checked every ``every_s`` seconds by :meth:`check`. Does nothing for a
-    single thread."""
+    single thread, or with ``RC_OFFLINE_NEIGHBOUR_WATCH=off``."""
 
     def __init__(self, threads: int, every_s: float = 10.0, log=None):
         self.threads, self.every_s = threads, every_s
         self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
         self.cores = os.cpu_count() or 1
-        self.last = self._sample() if threads > 1 else None
+        watching = threads > 1 and os.environ.get("RC_OFFLINE_NEIGHBOUR_WATCH") != "off"
+        self.last = self._sample() if watching else None
 
     @staticmethod
     def _sample() -> tuple[float, int, int, float] | None:
