@@ -76,12 +76,16 @@ class Neighbour:
         self.rate = float(out) if out else None
 
 
-def run(setting: str, args, runs: Path) -> tuple[float, list[float]]:
+def run(setting: str, args, runs: Path) -> tuple[float, list[float], float | None]:
+    """Wall time, the seeds' final scores, and the neighbour's loop rate (or None)."""
     updates = ["--updates", str(args.updates)] if args.updates else []  # 0: the recipe's
     cmd = [sys.executable, "-m", "rc_offline.cli", "run", args.recipe, "--seeds",
            str(args.seeds), *updates, "--variants", args.variant, "--jobs", "1",
            "--runs-dir", str(runs), *SETTINGS[setting]]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", **dict([ENV[setting]] if setting in ENV else [])}
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    if setting in ENV:
+        name, value = ENV[setting]
+        env[name] = value
     with Neighbour(args.neighbour_after) as neighbour:
         start = time.perf_counter()
         done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)

@@ -168,6 +168,7 @@ def net_floor(net, passes: int, backwards: tuple[tuple[bool, bool], ...]) -> dic
             if i > 0 or input_grad:
                 matmul += best_ms(lambda i=i, g=g: g.bmm(w[i].transpose(1, 2)))
         for h in x[1:-1]:
+            # h stands in for the incoming gradient too: same shape, same traffic
             elementwise += best_ms(lambda h=h: torch.ops.aten.threshold_backward(h, h, 0.0))
     return {"matmul": matmul, "elementwise": elementwise}
 
