@@ -34,7 +34,7 @@ import contextlib
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -149,6 +149,11 @@ class EnsembleMLP(nn.Module):
                 h = h.relu_()  # in place: one activation buffer less
         return h
 
+    def sequential_params(self) -> list[Tensor]:
+        """The parameters in ``nn.Sequential``'s order (weight, bias per layer): the order
+        whose indices optimiser moments in checkpoints have always had."""
+        return [p for pair in zip(self.weights, self.biases, strict=True) for p in pair]
+
     def member_params(self, k: int) -> list[Tensor]:
         """Member ``k``'s weights then biases as (1, ...) slices (views)."""
         return [p[k:k + 1] for p in (*self.weights, *self.biases)]
@@ -195,6 +200,12 @@ def moment_slices(optim, prefix: str, seed: int) -> SeedSlices:
         out[f"{prefix}{i}.exp_avg"] = (linear_layout(m, bias=i % 2 == 1), seed)
         out[f"{prefix}{i}.exp_avg_sq"] = (linear_layout(v, bias=i % 2 == 1), seed)
     return out
+
+
+def float_tensor(x: Any, device: torch.device) -> Tensor:
+    """Numpy or torch data as a float32 tensor on ``device``."""
+    return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
+                           dtype=torch.float32, device=device)
 
 
 def read_seed(slices: SeedSlices) -> dict[str, Tensor]:

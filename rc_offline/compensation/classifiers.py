@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -26,6 +25,7 @@ from rc_offline.agents.sac import (
     EnsembleMLP,
     SeedSlices,
     StackMember,
+    float_tensor,
     moment_slices,
     read_seed,
     sequential_slices,
@@ -76,11 +76,9 @@ class DomainClassifiers:
         hidden = tuple(cfg.hidden_sizes)
         self.q_sa = EnsembleMLP(n + act_dim, hidden, 2, members=seeds).to(self.device)
         self.q_sas = EnsembleMLP(2 * n + act_dim, hidden, 2, members=seeds).to(self.device)
-        # nn.Sequential's parameter order (weight, bias per layer; q_sa, then q_sas): the
-        # optimiser-moment indices checkpoints have always used
-        params = [p for net in (self.q_sa, self.q_sas)
-                  for pair in zip(net.weights, net.biases, strict=True) for p in pair]
-        self.optim = FusedAdam(params, lr=cfg.lr)
+        # q_sa's, then q_sas's: the optimiser-moment indices checkpoints have always used
+        self.optim = FusedAdam(self.q_sa.sequential_params() + self.q_sas.sequential_params(),
+                               lr=cfg.lr)
         # distinct target transitions each seed has (callers), and its warm-up
         self.target_transitions = [0] * seeds
         self.num_updates = 0
@@ -136,8 +134,7 @@ class DomainClassifiers:
 
     # ------------------------------------------------------------------ networks
     def _tensor(self, x: Any) -> Tensor:
-        return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
-                               dtype=torch.float32, device=self.device)
+        return float_tensor(x, self.device)
 
     def inputs(self, obs: Any, act: Any, next_obs: Any, seed: int = 0) -> tuple[Tensor, Tensor]:
         """Classifier inputs (s_f, a) and (s_f, a, s'_f) with the configured state features,

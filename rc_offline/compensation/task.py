@@ -19,6 +19,7 @@ from rc_offline.agents.sac import (
     EnsembleMLP,
     SeedSlices,
     StackMember,
+    float_tensor,
     moment_slices,
     read_seed,
     sequential_slices,
@@ -55,12 +56,6 @@ def relabel_goals(obs: Any, next_obs: Any, target_task: TaskCard | str,
     return relabel_goal(obs, g), relabel_goal(next_obs, g), goals
 
 
-def float_tensor(x: Any, device: torch.device) -> Tensor:
-    """Numpy or torch data as a float32 tensor on ``device``."""
-    return torch.as_tensor(np.asarray(x) if not isinstance(x, Tensor) else x,
-                           dtype=torch.float32, device=device)
-
-
 @dataclasses.dataclass
 class RewardModelConfig:
     """Regressor r(s, a, s') fitted on target transitions when the reward has no formula."""
@@ -88,9 +83,8 @@ class RewardModel:
         self.features = torch.as_tensor(list(cfg.features), dtype=torch.long, device=self.device)
         in_dim = 2 * len(cfg.features) + act_dim
         self.net = EnsembleMLP(in_dim, tuple(cfg.hidden_sizes), 1, members=seeds).to(self.device)
-        # nn.Sequential's parameter order (weight, bias per layer): the moments' indices
-        params = [p for pair in zip(self.net.weights, self.net.biases, strict=True) for p in pair]
-        self.optim = FusedAdam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.optim = FusedAdam(self.net.sequential_params(), lr=cfg.lr,
+                               weight_decay=cfg.weight_decay)
         self.num_updates = 0
         # input standardisation (set_input_stats); identity until set
         self.input_mean = torch.zeros(seeds, 1, in_dim, device=self.device)

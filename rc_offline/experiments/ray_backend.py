@@ -265,7 +265,7 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
     for path in datasets:
         log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
     queue, in_flight = deque(groups), {}
-    total = sum(len(g.jobs) for g in groups)
+    total = _runs(groups)
     per_task = max((len(g.jobs) for g in groups), default=1)
     progress, results = Progress(total, slots * per_task, log), []
     last_line = time.perf_counter()
