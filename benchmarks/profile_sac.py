@@ -12,7 +12,8 @@ shares of ReLU backward and of copies, the element-wise work that grows with K.
 ``--floor`` times, one by one on warm inputs, every matmul an update does (the shapes of the
 learner's own layers), the element-wise passes no unfused implementation can skip (ReLU
 forward and backward, bias gradients, the fused Adam steps, Polyak averaging) and the fixed
-cost of an update (the same update on 8-wide layers and 8 samples). Their sum is the fastest
+cost of an update (the same update on 8-wide layers and 8 samples, less those 8-wide
+kernels' own times, which hold their dispatch already). Their sum is the fastest
 update these kernels allow, given as a share of the core's fp32 limit: the ceiling of the
 issue-15 target on this machine.
 """
@@ -145,13 +146,14 @@ def best_ms(fn, reps: int = 30) -> float:
     return 1e3 * best
 
 
-def net_floor(net, passes: int, backwards: tuple[tuple[bool, bool], ...]) -> dict[str, float]:
+def net_floor(net, passes: int, backwards: tuple[tuple[bool, bool], ...],
+              batch: int = BATCH) -> dict[str, float]:
     """ms per update of one stacked network's unavoidable kernels: ``passes`` forward
     passes (one ``baddbmm`` and, on hidden layers, an in-place ReLU each) and one backward
     per ``(weight_grads, input_grad)`` entry (weight and bias gradients where asked, the
     input gradient of every layer but the first unless asked, ReLU backward per hidden)."""
     members, shapes = net.members, net.layer_shapes()
-    x = [torch.randn(members, BATCH, n) for n in net.sizes]
+    x = [torch.randn(members, batch, n) for n in net.sizes]
     w = [torch.randn(members, a, b) for a, b in shapes]
     bias = [torch.randn(members, 1, b) for _, b in shapes]
     matmul = elementwise = 0.0
@@ -173,26 +175,33 @@ def net_floor(net, passes: int, backwards: tuple[tuple[bool, bool], ...]) -> dic
     return {"matmul": matmul, "elementwise": elementwise}
 
 
-def floor(seeds: int) -> None:
-    """The fastest update the learner's kernels allow, against the core's fp32 limit."""
-    agent = SAC(10, 2, SACConfig(), seeds=seeds)
+def kernels(agent: SAC, batch: int = BATCH) -> tuple[float, float]:
+    """ms per update of ``agent``'s unavoidable kernels, each timed alone: (matmuls,
+    element-wise passes)."""
     # critics: target, online and the actor's pass forward; the critic loss's backward
     # (weights) and the actor loss's (the action's input gradient only); actor: two forward
     # passes (next and current observations), one backward (weights)
-    critic = net_floor(agent.critic.net, 3, ((True, False), (False, True)))
-    actor = net_floor(agent.actor.net, 2, ((True, False),))
+    critic = net_floor(agent.critic.net, 3, ((True, False), (False, True)), batch)
+    actor = net_floor(agent.actor.net, 2, ((True, False),), batch)
+    elementwise = critic["elementwise"] + actor["elementwise"]
     for optim in (agent.critic_optim, agent.actor_optim, agent.alpha_optim):
         grads = [torch.zeros_like(p) for p in optim.params]
-        actor["elementwise"] += best_ms(lambda o=optim, g=grads: o.step(g))
-    actor["elementwise"] += best_ms(lambda: torch._foreach_lerp_(
+        elementwise += best_ms(lambda o=optim, g=grads: o.step(g))
+    elementwise += best_ms(lambda: torch._foreach_lerp_(
         agent._target_params, agent._critic_params, 0.005))
+    return critic["matmul"] + actor["matmul"], elementwise
+
+
+def floor(seeds: int) -> None:
+    """The fastest update the learner's kernels allow, against the core's fp32 limit."""
+    agent = SAC(10, 2, SACConfig(), seeds=seeds)
+    matmul, elementwise = kernels(agent)
     measured = best_ms(stepper(agent, replay()), reps=20)
     # the same update on 8-wide layers and 8 samples: what it costs whatever the sizes
-    # (Python, dispatch, autograd bookkeeping), the part no kernel fusion removes
+    # (Python, dispatch, autograd bookkeeping), the part no kernel fusion removes. Its
+    # kernels' own dispatch is in the kernel times above too: counted once, not twice
     tiny = SAC(10, 2, SACConfig(hidden_sizes=(8, 8)), seeds=seeds)
-    fixed = best_ms(stepper(tiny, replay(), batch=8), reps=50)
-    matmul, elementwise = critic["matmul"] + actor["matmul"], (critic["elementwise"]
-                                                               + actor["elementwise"])
+    fixed = best_ms(stepper(tiny, replay(), batch=8), reps=50) - sum(kernels(tiny, batch=8))
     limit_ms = 1e3 * seeds * update_flops() / (matmul_gflops("cpu") * 1e9)
 
     def share(ms: float) -> str:
