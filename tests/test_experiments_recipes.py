@@ -22,6 +22,10 @@ DYN_IDS = [f"dyn-{g}{t}" for g in GAPS for t in ("", "-task")]
 BUDGET_IDS = [f"budget-{r}" for r in ("dyn-broken", "dyn-friction", "dyn-obstacle", "dyn-stop",
                                              "v1", "v5a")]
 ABLATION_IDS = ["ablation-dyn-stop", "ablation-dyn-stop-any-branch"]
+ODRL_SHIFTS = {"gravity": "gravity-0.5", "friction": "friction-0.5",
+               "kinematic": "kinematic-medium", "morph": "morph-medium"}
+ODRL_IDS = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper")
+            for k in (*ODRL_SHIFTS, "gravity-replay", "task", "both")]
 
 GOOD = {
     "id": "tiny",
@@ -49,7 +53,7 @@ def write(tmp_path: Path, data: dict, name: str = "tiny") -> Path:
 
 
 def test_shipped_recipes_cover_spec_and_validate():
-    assert list_recipes() == sorted(SPEC_IDS + DYN_IDS + BUDGET_IDS + ABLATION_IDS)
+    assert list_recipes() == sorted(SPEC_IDS + DYN_IDS + BUDGET_IDS + ABLATION_IDS + ODRL_IDS)
     for name in SPEC_IDS:
         loaded = load_recipe(name)
         r = loaded.recipe
@@ -67,6 +71,51 @@ def test_shipped_recipes_cover_spec_and_validate():
                 assert config.algorithm == "single", (name, variant)
             else:
                 assert config.algorithm == r.algorithm
+
+
+@pytest.mark.parametrize("name", ODRL_IDS)
+def test_odrl_recipes_name_their_shift_source_and_variants(name):
+    """Each ODRL recipe: one source of the robot's medium data (or its replay), the target
+    card of its shift, both budgets on every compensated variant, and the baselines."""
+    loaded = load_recipe(name)
+    robot, kind = name.split("-", 2)[1:]
+    (src,) = loaded.recipe.sources
+    assert src.robot == f"{robot}-v5" and src.name == f"{robot}-medium" + (
+        "-replay" if kind.endswith("replay") else "")
+    assert src.run_policy == f"runs/sources/{robot}-v5"
+    config = loaded.configs["low_r_algo"]
+    shift = ODRL_SHIFTS.get(kind.removesuffix("-replay"), "gravity-0.5")
+    assert config.robot == (f"{robot}-v5" if kind == "task" else f"{robot}-{shift}")
+    assert (config.task == f"{robot}-forward") == (kind not in ("task", "both"))
+    assert {"low_r_algo", "high_r_algo", "target", "target_high_r", "target_100k",
+            "source"} <= set(loaded.configs)
+    assert loaded.configs["target_100k"].budget == 100_000
+    assert loaded.configs["high_r_algo"].budget == 10 * config.budget == 10_000
+    if kind != "task":  # a dynamics gap: both modes of dynamics compensation and the ablation
+        assert loaded.configs["low_r_model"].compensation == "model"
+        assert loaded.configs["high_r_both"].compensation == "both"
+        assert not loaded.configs["low_r_no_dyn"].dynamics_compensation
+
+
+def test_a_replay_source_is_compared_by_world_only(tmp_path):
+    from rc_offline.experiments.recipes import DatasetSpec
+
+    spec = DatasetSpec(robot="hopper-v5", task="hopper-forward",
+                       policy="replay:runs/sources/hopper-v5", dataset="hopper-medium-replay")
+    assert spec.replay_run == "runs/sources/hopper-v5" and spec.name == "hopper-medium-replay"
+    assert DatasetSpec(robot="arm1", task="euclid").name == "arm1-euclid-mixed"
+
+
+def test_a_source_from_an_untrained_run_names_the_training_command(tmp_path):
+    from rc_offline.experiments.jobs import collect_dataset
+    from rc_offline.experiments.recipes import DatasetSpec
+
+    spec = DatasetSpec(robot="hopper-v5", task="hopper-forward",
+                       policy=f"run-stochastic:{tmp_path / 'nope'}", episodes=3,
+                       dataset="hopper-medium")
+    with pytest.raises(RcOfflineError, match="not trained yet.*--stop-score 33"):
+        collect_dataset(spec, tmp_path / "hopper-medium", log=lambda line: None)
+    assert not (tmp_path / "hopper-medium").exists()
 
 
 @pytest.mark.parametrize("name", DYN_IDS)

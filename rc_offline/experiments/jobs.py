@@ -182,7 +182,9 @@ def _dataset_mismatch(spec: DatasetSpec, path: Path) -> str | None:
     have = {"robot": (meta.get("robot") or {}).get("name"),
             "task": (meta.get("task") or {}).get("name"), "policy": meta.get("policy"),
             "episodes": meta.get("episodes"), "seed": meta.get("seed")}
-    want = dataclasses.asdict(spec)
+    want = {k: v for k, v in dataclasses.asdict(spec).items() if k in have}
+    if spec.replay_run is not None:  # a training's buffer: its own episodes, no policy name
+        want = {k: want[k] for k in ("robot", "task")}
     wrong = [f"{k} {have[k]!r} (recipe: {want[k]!r})" for k in want
              if have[k] is not None and have[k] != want[k]]
     return ", ".join(wrong) or None
@@ -211,14 +213,35 @@ def collect_dataset(spec: DatasetSpec, path: Path, log: Log = _stderr) -> None:
     from rc_offline.data.lerobot_io import write_dataset, writer_lock
     from rc_offline.envs.rollout import rollout_transitions
 
+    _check_source_run(spec, path)
     start = time.perf_counter()
-    log(f"collecting {path} ({spec.robot}/{spec.task}, {spec.policy}, {spec.episodes} "
-        f"episodes, seed {spec.seed})")
+    if spec.replay_run is not None:
+        log(f"exporting {path} (the replay buffer of {spec.replay_run})")
+    else:
+        log(f"collecting {path} ({spec.robot}/{spec.task}, {spec.policy}, {spec.episodes} "
+            f"episodes, seed {spec.seed})")
     with writer_lock(path):
         if not path.exists():  # another runner may have written it meanwhile
-            write_dataset(rollout_transitions(spec.robot, spec.task, spec.policy,
-                                              spec.episodes, seed=spec.seed), path)
+            if spec.replay_run is not None:
+                from rc_offline.transfer.replay import replay_transitions
+
+                write_dataset(replay_transitions(spec.replay_run), path)
+            else:
+                write_dataset(rollout_transitions(spec.robot, spec.task, spec.policy,
+                                                  spec.episodes, seed=spec.seed), path)
     log(f"collected {path} in {time.perf_counter() - start:.0f} s")
+
+
+def _check_source_run(spec: DatasetSpec, path: Path) -> None:
+    """A dataset made from a trained run needs that run: say how to train it."""
+    run = spec.run_policy
+    if run is None or (Path(run) / "checkpoint.safetensors").exists():
+        return
+    raise RcOfflineError(
+        f"{path}: missing, and its source run {run} is not trained yet; train it first "
+        f"(rc-offline transfer --baseline target --robot {spec.robot} --task {spec.task} "
+        f"--budget 240k --updates 300000 --stop-score 33 --out {run}; docs/RESULTS.md, "
+        "'Source policies and D4RL-style datasets')")
 
 
 def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | Path = "datasets",

@@ -22,7 +22,9 @@ from rc_offline.transfer.config import TransferConfig, parse_budget
 RECIPES_DIR = Path(os.environ.get("RC_OFFLINE_RECIPES",
                                   Path(__file__).resolve().parents[2] / "recipes"))
 DEFAULT_EPISODES = 1000  # the size of the default source dataset (datasets/arm1-euclid-mixed)
+REPLAY_PREFIX = "replay:"  # a source that is a training run's replay buffer (export-replay)
 SAFE_NAME = re.compile(r"[a-z0-9][a-z0-9_]*")
+SAFE_DATASET = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 RECIPE_ID = re.compile(r"[a-z0-9][a-z0-9_-]*")  # ids are folder names: dyn-stop, v5a
 # set by the recipe's own fields (algorithm, sources, targets), not by its shared config
 RECIPE_LEVEL = ("algorithm", "source", "robot", "task")
@@ -38,13 +40,35 @@ class DatasetSpec:
     policy: str = spec("behaviour policy: expert, noisy-expert, mixed, random, zero, human-like, "
                        "expert-any-branch, noisy-expert-any-branch, mixed-any-branch "
                        "(either elbow branch), *-minus-branch (either, the minus one in 65% "
-                       "of episodes; *-minus-branch-80: in 80%)", "mixed")
-    episodes: int = spec("episodes of 50 steps", DEFAULT_EPISODES, min=1)
+                       "of episodes; *-minus-branch-80: in 80%); a locomotion robot: random, "
+                       "zero, run:RUN / run-stochastic:RUN (a trained run's policy) or "
+                       "replay:RUN (the replay buffer of that run's training, D4RL's "
+                       "medium-replay)", "mixed")
+    episodes: int = spec("episodes (a reacher's are 50 steps, a locomotion robot's up to "
+                         "1000; unused by replay:RUN)", DEFAULT_EPISODES, min=1)
     seed: int = spec("collection seed", 0, min=0)
+    dataset: str = spec("the folder name under datasets/ (default: made from robot, task, "
+                        "policy, episodes and seed), e.g. hopper-medium", "")
+
+    @property
+    def replay_run(self) -> str | None:
+        """RUN of a ``replay:RUN`` source, else None."""
+        return self.policy[len(REPLAY_PREFIX):] if self.policy.startswith(REPLAY_PREFIX) else None
+
+    @property
+    def run_policy(self) -> str | None:
+        """The run directory a ``run:``/``run-stochastic:``/``replay:`` source needs."""
+        for prefix in ("run:", "run-stochastic:", REPLAY_PREFIX):
+            if self.policy.startswith(prefix):
+                return self.policy[len(prefix):]
+        return None
 
     @property
     def name(self) -> str:
-        """``<robot>-<task>-<policy>[-<episodes>][-s<seed>]`` (defaults left out)."""
+        """``dataset``, else ``<robot>-<task>-<policy>[-<episodes>][-s<seed>]`` (defaults
+        left out)."""
+        if self.dataset:
+            return self.dataset
         name = f"{self.robot}-{self.task}-{self.policy}"
         if self.episodes != DEFAULT_EPISODES:
             name += f"-{self.episodes}"
@@ -238,6 +262,14 @@ def _check_cards(recipe: Recipe, path: Path) -> None:
     from rc_offline.envs.policies import BEHAVIOUR_POLICIES
 
     for i, s in enumerate(recipe.sources):
+        if s.dataset and not SAFE_DATASET.fullmatch(s.dataset):
+            raise RcOfflineError(f"{path}: field 'sources'[{i}]: dataset {s.dataset!r} must be "
+                                 "a folder name (letters, digits, ., _ and -)")
+        if s.run_policy is not None:
+            if not s.run_policy:
+                raise RcOfflineError(f"{path}: field 'sources'[{i}]: policy {s.policy!r} names "
+                                     "no run directory, e.g. run-stochastic:runs/sources/NAME")
+            continue
         if s.policy not in BEHAVIOUR_POLICIES:
             raise RcOfflineError(f"{path}: field 'sources'[{i}]: unknown policy {s.policy!r} "
                                  f"({suggest(s.policy, list(BEHAVIOUR_POLICIES))})")

@@ -68,6 +68,29 @@ class TransferConfig:
     start_updates: int = spec("updates on source data before the first target step", 1000,
                               min=0)
     dynamics_compensation: bool = spec("add delta_r_dynamics (DARC classifiers)", True)
+    compensation: str = spec("how dynamics compensation works: classifier (DARC's "
+                             "delta_r_dynamics on the source rewards), model (a target "
+                             "dynamics model learned from both domains; its short rollouts "
+                             "from source and target states join each batch, source "
+                             "transitions keep their rewards) or both",
+                             "classifier", choices=("classifier", "model", "both"))
+    model_ensemble: int = spec("model mode: members of the dynamics-model ensemble", 5, min=2)
+    model_horizon: int = spec("model mode: steps of each model rollout (MBPO/MOPO: 1-5)", 5,
+                              min=1)
+    model_fraction: float = spec("model mode: share of each batch drawn from model rollouts "
+                                 "(taken from the source share)", 0.25, min=0.0, max=1.0)
+    model_penalty: float = spec("model mode: reward penalty per unit of ensemble "
+                                "disagreement (MOPO's lambda), disagreement in units of the "
+                                "data's per-dimension change", 1.0, min=0.0)
+    model_rollout_every: int = spec("model mode: updates between rollout rounds", 250, min=1)
+    model_rollout_starts: int = spec("model mode: start states per rollout round, half from "
+                                     "the source data, half from the target steps", 500, min=1)
+    model_data: str = spec("model mode: what trains the model: both (source and target "
+                           "steps, a per-domain action encoder over a shared state trunk) or "
+                           "target (the target steps alone)", "both",
+                           choices=("both", "target"))
+    model_warmup: int = spec("model mode: target transitions seen before the first rollout",
+                             200, min=1)
     task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)
     w_dynamics: float = spec("weight of delta_r_dynamics", 1.0, min=0.0)
     w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
@@ -178,6 +201,10 @@ class TransferConfig:
                              "compensation need target steps; give a budget (e.g. --budget "
                              "1k) or run task compensation alone with "
                              "--no-dynamics-compensation")
+
+        if self.compensation != "classifier" and self.algorithm != "single":
+            raise ValueError(f"field 'compensation': {self.compensation!r} is built for "
+                             "Algorithm 1; use --algorithm single or --compensation classifier")
 
     def resolved(self) -> dict:
         return to_mapping(self)

@@ -1,0 +1,34 @@
+# odrl-halfcheetah-both: Both gaps: halfcheetah-v5/halfcheetah-forward medium -> halfcheetah-gravity-0.5/halfcheetah-backward
+# Run: rc-offline run recipes/odrl-halfcheetah-both.yaml [--seeds 5] [--jobs 2]; report: rc-offline report runs/odrl-halfcheetah-both
+id: odrl-halfcheetah-both
+title: "Both gaps: halfcheetah-v5/halfcheetah-forward medium -> halfcheetah-gravity-0.5/halfcheetah-backward"
+description: >
+  HalfCheetah under half gravity and with a second task (halfcheetah-backward): Delta r_dyn and Delta r_task together. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/halfcheetah-v5).
+algorithm: single
+sources:
+  - {robot: halfcheetah-v5, task: halfcheetah-forward, policy: "run-stochastic:runs/sources/halfcheetah-v5", episodes: 100, dataset: halfcheetah-medium}  # SAC stopped at score 33, sampled
+targets:
+  - {robot: halfcheetah-gravity-0.5, task: halfcheetah-backward}
+budgets:
+  low_r: 1000     # one to a few episodes
+  high_r: 10000   # ten times as many
+config:
+  updates: 5000          # ODRL runs 1M gradient steps; 5000 fit 2 shared cores (docs/RESULTS.md)
+  start_updates: 500
+  eval_every: 1000
+  eval_episodes: 10
+  checkpoint_every: 1000
+seeds: 3
+variants:
+  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers) + Delta r_task
+  low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers) + Delta r_task
+  high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r}
+  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
+  source: {baseline: source}  # source data uncompensated, zero-shot on the target

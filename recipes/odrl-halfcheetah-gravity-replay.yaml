@@ -1,0 +1,34 @@
+# odrl-halfcheetah-gravity-replay: ODRL gravity shift: halfcheetah-v5/halfcheetah-forward medium-replay -> halfcheetah-gravity-0.5
+# Run: rc-offline run recipes/odrl-halfcheetah-gravity-replay.yaml [--seeds 5] [--jobs 2]; report: rc-offline report runs/odrl-halfcheetah-gravity-replay
+id: odrl-halfcheetah-gravity-replay
+title: "ODRL gravity shift: halfcheetah-v5/halfcheetah-forward medium-replay -> halfcheetah-gravity-0.5"
+description: >
+  HalfCheetah under ODRL's gravity scaled x0.5 (ODRL gravity_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: `medium-replay`, the replay buffer of the training that made the medium policy (export-replay of runs/sources/halfcheetah-v5): how the source's quality moves the result. Scores on ODRL's scale (cards/odrl-references.yaml).
+algorithm: single
+sources:
+  - {robot: halfcheetah-v5, task: halfcheetah-forward, policy: "replay:runs/sources/halfcheetah-v5", dataset: halfcheetah-medium-replay}  # every step of the source SAC's training
+targets:
+  - {robot: halfcheetah-gravity-0.5, task: halfcheetah-forward}
+budgets:
+  low_r: 1000     # one to a few episodes
+  high_r: 10000   # ten times as many
+config:
+  updates: 5000          # ODRL runs 1M gradient steps; 5000 fit 2 shared cores (docs/RESULTS.md)
+  start_updates: 500
+  eval_every: 1000
+  eval_episodes: 10
+  checkpoint_every: 1000
+seeds: 3
+variants:
+  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers)
+  low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers)
+  high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r}
+  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
+  source: {baseline: source}  # source data uncompensated, zero-shot on the target

@@ -1,0 +1,34 @@
+# odrl-hopper-morph: ODRL morph shift: hopper-v5/hopper-forward medium -> hopper-morph-medium
+# Run: rc-offline run recipes/odrl-hopper-morph.yaml [--seeds 5] [--jobs 2]; report: rc-offline report runs/odrl-hopper-morph
+id: odrl-hopper-morph
+title: "ODRL morph shift: hopper-v5/hopper-forward medium -> hopper-morph-medium"
+description: >
+  Hopper under ODRL's torso resized (ODRL morph_torso, medium), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5). Scores on ODRL's scale (cards/odrl-references.yaml).
+algorithm: single
+sources:
+  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33, sampled
+targets:
+  - {robot: hopper-morph-medium, task: hopper-forward}
+budgets:
+  low_r: 1000     # one to a few episodes
+  high_r: 10000   # ten times as many
+config:
+  updates: 5000          # ODRL runs 1M gradient steps; 5000 fit 2 shared cores (docs/RESULTS.md)
+  start_updates: 500
+  eval_every: 1000
+  eval_episodes: 10
+  checkpoint_every: 1000
+seeds: 3
+variants:
+  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers)
+  low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers)
+  high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
+  high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r}
+  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
+  source: {baseline: source}  # source data uncompensated, zero-shot on the target

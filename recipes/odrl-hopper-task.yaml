@@ -1,0 +1,28 @@
+# odrl-hopper-task: Task gap: hopper-v5/hopper-forward medium -> hopper-v5/hopper-target-speed
+# Run: rc-offline run recipes/odrl-hopper-task.yaml [--seeds 5] [--jobs 2]; report: rc-offline report runs/odrl-hopper-task
+id: odrl-hopper-task
+title: "Task gap: hopper-v5/hopper-forward medium -> hopper-v5/hopper-target-speed"
+description: >
+  Hopper, same robot, a second task (hopper-target-speed): only Delta r_task is active, recomputed from the recorded reward signals. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5). Scores on the stored long-SAC reference (cards/references.yaml) where one is stored, else raw returns.
+algorithm: single
+sources:
+  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33, sampled
+targets:
+  - {robot: hopper-v5, task: hopper-target-speed}
+budgets:
+  low_r: 1000     # one to a few episodes
+  high_r: 10000   # ten times as many
+config:
+  updates: 5000          # ODRL runs 1M gradient steps; 5000 fit 2 shared cores (docs/RESULTS.md)
+  start_updates: 500
+  eval_every: 1000
+  eval_episodes: 10
+  checkpoint_every: 1000
+seeds: 3
+variants:
+  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers) + Delta r_task
+  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers) + Delta r_task
+  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r}
+  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
+  source: {baseline: source}  # source data uncompensated, zero-shot on the target
