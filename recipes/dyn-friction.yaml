@@ -18,6 +18,8 @@ seeds: 5
 variants:
   dyn_friction_low_r_algo: {budget: low_r}
   dyn_friction_low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no delta_r_dynamics
+  dyn_friction_low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of delta_r_dynamics
+  dyn_friction_low_r_both: {budget: low_r, compensation: both}  # delta_r_dynamics and the model's rollouts
   dyn_friction_low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
   dyn_friction_low_r_online_no_dyn: {budget: low_r, source_online: true, dynamics_compensation: false}
   target: {baseline: target, budget: low_r}      # SAC on the target only

@@ -21,6 +21,8 @@ variants:
   dyn_stop_low_r_algo: {budget: low_r}
   dyn_stop_low_r_plain: {budget: low_r, bc_feasibility: false, classifier_noise: 1.0}  # ablation: DARC's noise, unweighted BC
   dyn_stop_low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no delta_r_dynamics
+  dyn_stop_low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of delta_r_dynamics
+  dyn_stop_low_r_both: {budget: low_r, compensation: both}  # delta_r_dynamics and the model's rollouts
   dyn_stop_low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
   dyn_stop_low_r_online_no_dyn: {budget: low_r, source_online: true, dynamics_compensation: false}
   target: {baseline: target, budget: low_r}      # SAC on the target only

@@ -126,7 +126,12 @@ def test_dynamics_gap_recipes_follow_the_convention(name):
                   f"{vid}_low_r_online_no_dyn", "target", "target_high_r", "source"}
     # the stop and broken recipes ship learner changes, so they also carry DARC's setting
     plain = {f"{vid}_low_r_plain"} if name.startswith(("dyn-stop", "dyn-broken", "dyn-obstacle")) else set()
-    assert convention | plain == set(loaded.configs)
+    # the four base gaps also carry the model mode of dynamics compensation, alone and both
+    model = ({f"{vid}_low_r_model", f"{vid}_low_r_both"} if not name.endswith("-task")
+             else set())
+    assert convention | plain | model == set(loaded.configs)
+    for variant in model:
+        assert loaded.configs[variant].compensation == variant.rsplit("_", 1)[1]
     algo = loaded.configs[f"{vid}_low_r_algo"]
     gap = name.split("-")[1]
     assert (algo.robot, algo.task) == (GAPS[gap], "manhattan" if name.endswith("-task")

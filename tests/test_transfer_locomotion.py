@@ -52,6 +52,11 @@ def test_halfcheetah_transfer_with_both_gaps_runs_end_to_end(tmp_path, cheetah_s
     assert tensors["target_buffer.signals"].shape == (30, 6)
     agent = load_policy(path)
     assert (agent.obs_dim, agent.act_dim) == (17, 6)
+    # the feasibility diagnostics replay source transitions in the target world
+    diag = summary["dynamics_diagnostics"]
+    assert (path / "diagnostics.json").exists() and 0.0 <= diag["feasible_fraction"] <= 1.0
+    assert 0.0 <= diag["called_feasible_fraction"] <= 1.0
+    assert metrics["dyn_rank_corr"].iloc[1:].notna().any()
     assert agent.act(np.zeros(17), deterministic=True).shape == (6,)
 
 
@@ -177,3 +182,23 @@ def test_algorithms_2_and_3_refuse_a_locomotion_world_in_one_line(tmp_path, cli)
     cli(["transfer", "--algorithm", "cotrain", "--robot", "hopper-v5", "--task",
          "hopper-forward", "--source", tmp_path / "none", "--out", tmp_path / "r"],
         "--algorithm cotrain", "hopper-v5")
+
+
+def test_locomotion_transitions_replay_from_their_observations(cheetah_source):
+    """Replayed in its own world a recorded HalfCheetah step comes out as recorded; under
+    half gravity none does. Hopper's clipped velocities are the only inexact replays."""
+    from rc_offline.cards import load_robot
+    from rc_offline.compensation.diagnostics import FEASIBLE_GAP, feasibility_gap
+    from rc_offline.data.buffer import load_dataset
+    from rc_offline.envs.rollout import rollout_transitions
+
+    b = load_dataset(cheetah_source)
+    args = [x.numpy() for x in (b.observation, b.action, b.next_observation)]
+    assert feasibility_gap(load_robot("halfcheetah-v5"), *args).max() < 1e-4  # float32 data
+    assert (feasibility_gap(load_robot("halfcheetah-gravity-0.5"), *args)
+            >= FEASIBLE_GAP).mean() > 0.5
+    t = rollout_transitions("hopper-v5", "hopper-forward", "random", episodes=3, seed=0)
+    gap = feasibility_gap(load_robot("hopper-v5"), t.observation, t.action,
+                          t.next_observation)
+    clipped = (np.abs(t.observation[:, 5:]) >= 10.0 - 1e-6).any(1)
+    assert gap[~clipped].max() < 1e-4

@@ -28,7 +28,8 @@ def test_compensated_run_writes_complete_run_directory(tmp_path, make_dataset):
     metrics = pd.read_csv(out / "metrics.csv")
     assert list(metrics["updates"]) == [0, 30, 60]
     assert metrics["target_steps"].iloc[-1] == 40 == summary["target_steps_used"]
-    assert summary["compensation"] == {"dynamics": True, "task": True, "notes": []}
+    assert summary["compensation"] == {"dynamics": True, "task": True,
+                                       "dynamics_mode": "classifier", "notes": []}
     assert metrics["delta_r_task"].notna().iloc[-1] and metrics["delta_r_dynamics"].notna().iloc[-1]
     assert json.loads((out / "summary.json").read_text())["final_score"] == pytest.approx(
         metrics["eval_score"].iloc[-1])

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 import torch
 
-from rc_offline.cards import RobotCard, TaskCard
+from rc_offline.cards import RobotCard, TaskCard, card_family
 from rc_offline.envs.mjcf import build_model
 from rc_offline.envs.policies import base_angle
 from rc_offline.envs.tasks import GOAL, joint_state
@@ -34,15 +34,21 @@ from rc_offline.envs.world import BatchedWorlds, observe
 FEASIBLE_GAP = 0.01  # rad: below this the target reproduces the recorded next state
 SATURATED_ACCURACY = 0.98
 SATURATED_RANK = 0.2
+# the classifiers call a source transition feasible when they put the target's odds of its
+# outcome at half the source's or more: exp(delta_r_dynamics) >= 0.5
+CALLED_FEASIBLE = math.log(0.5)
 DIAG_SEED = 8_000_000  # diagnostic episodes: disjoint from evaluation and collection seeds
 
 
 def replay_next_obs(robot: RobotCard, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
     """The next observation ``robot``'s world gives from each observed state with its action.
+    A locomotion robot: :func:`replay_locomotion`.
 
     The joint state is recovered from the observation (angles from cos/sin, velocities as
     observed); the goal only moves the goal joints, which do not interact with the arm.
     """
+    if card_family(robot) == "locomotion":
+        return replay_locomotion(robot, obs, action)
     model = build_model(robot)
     data = mujoco.MjData(model)
     tip, target = model.body("fingertip").id, model.body("target").id
@@ -62,9 +68,47 @@ def replay_next_obs(robot: RobotCard, obs: np.ndarray, action: np.ndarray) -> np
     return out
 
 
+def replay_locomotion(robot, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """A locomotion world's next observation from each observed state: the observation
+    holds qpos without x (and y for Ant) and qvel; the floor is flat and level, so the step
+    does not depend on where along it the robot stands, and x = y = 0 is as good as any.
+    Hopper and Walker2d observe qvel clipped to +-10 and Ant its contact forces (derived,
+    not state): a state beyond the clip replays from the clipped velocity."""
+    from rc_offline.envs.locomotion.model import BASE_DYNAMICS, build_locomotion_model
+    from rc_offline.envs.locomotion.world import observe as observe_locomotion
+
+    model, dyn = build_locomotion_model(robot), BASE_DYNAMICS[robot.base]
+    data = mujoco.MjData(model)
+    obs, action = np.asarray(obs, np.float64), np.asarray(action, np.float64)
+    nq_seen = model.nq - dyn.skip_qpos
+    qpos, qvel = np.zeros((len(obs), model.nq)), np.zeros((len(obs), model.nv))
+    contact = np.zeros((len(obs), model.nbody, 6)) if dyn.contact_forces else None
+    for i in range(len(obs)):
+        mujoco.mj_resetData(model, data)
+        data.qpos[dyn.skip_qpos:] = obs[i, :nq_seen]
+        data.qvel[:] = obs[i, nq_seen:nq_seen + model.nv]
+        data.ctrl[:] = action[i]
+        mujoco.mj_step(model, data, nstep=dyn.frame_skip)
+        qpos[i], qvel[i] = data.qpos, data.qvel
+        if contact is not None:
+            mujoco.mj_rnePostConstraint(model, data)
+            contact[i] = np.clip(data.cfrc_ext, *dyn.contact_force_range)
+    return observe_locomotion(dyn, qpos, qvel, contact)
+
+
 def dynamics_gap(robot: RobotCard, next_obs: np.ndarray, replayed: np.ndarray) -> np.ndarray:
     """How far two next states lie apart, in rad: the joint-angle difference plus the
-    velocity difference as the angle it turns in one control step."""
+    velocity difference as the angle it turns in one control step. A locomotion robot's:
+    the observed positions (m and rad) plus the velocities times its control step, alike."""
+    if card_family(robot) == "locomotion":
+        from rc_offline.envs.locomotion.model import BASE_DYNAMICS, build_locomotion_model
+
+        model, dyn = build_locomotion_model(robot), BASE_DYNAMICS[robot.base]
+        n = model.nq - dyn.skip_qpos
+        diff = np.asarray(next_obs, np.float64) - np.asarray(replayed, np.float64)
+        dt = model.opt.timestep * dyn.frame_skip
+        return (np.linalg.norm(diff[:, :n], axis=1)
+                + dt * np.linalg.norm(diff[:, n:n + model.nv], axis=1))
     (qa, qda), (qb, qdb) = (joint_state(np.asarray(x, np.float64)) for x in (next_obs, replayed))
     dq = base_angle(qa - qb, None)  # wrapped to [-pi, pi)
     return np.linalg.norm(dq, axis=1) + robot.control_dt * np.linalg.norm(qda - qdb, axis=1)
@@ -113,9 +157,10 @@ class FeasibilityCheck:
 
 def can_replay(robot) -> bool:
     """Whether recorded transitions of this robot's world can be replayed in its simulator
-    from the observation alone (the reacher's observation holds its whole joint state; a
-    locomotion replay is not built yet), which the feasibility diagnostics need."""
-    return isinstance(robot, RobotCard)
+    from the observation alone, which the feasibility diagnostics need: the reacher's
+    observation holds its whole joint state, a locomotion one all but the position along
+    the floor (:func:`replay_locomotion`)."""
+    return card_family(robot) in ("reacher", "locomotion")
 
 
 def feasibility_check(target_robot: RobotCard, obs: torch.Tensor, action: torch.Tensor,
@@ -132,6 +177,8 @@ def policy_transitions(act, robot: RobotCard, task: TaskCard, episodes: int = 10
                        noise_std: float = 0.3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(obs, action, next_obs) of ``episodes`` episodes of ``act`` (deterministic actions plus
     Gaussian noise from a fixed numpy stream, so the learner's random state is untouched)."""
+    if card_family(robot) == "locomotion":
+        return _locomotion_policy_transitions(act, robot, task, episodes, noise_std)
     worlds = BatchedWorlds(robot, task, episodes)
     obs = worlds.reset(np.arange(DIAG_SEED, DIAG_SEED + episodes))
     rng = np.random.default_rng(DIAG_SEED)
@@ -142,6 +189,35 @@ def policy_transitions(act, robot: RobotCard, task: TaskCard, episodes: int = 10
         rows.append((obs, action, next_obs))
         obs = next_obs
     return tuple(np.concatenate(part) for part in zip(*rows, strict=True))  # type: ignore[return-value]
+
+
+def _locomotion_policy_transitions(act, robot, task, episodes: int, noise_std: float,
+                                  episode_steps: int = 200) -> tuple:
+    """:func:`policy_transitions` on a locomotion robot (paired with any task of its base:
+    the reward plays no part), the first ``episode_steps`` steps of each episode, up to
+    its fall."""
+    from rc_offline.cards import list_cards, load_task
+    from rc_offline.envs.locomotion import BatchedLocomotionWorlds
+
+    if getattr(task, "base", None) != robot.base:
+        task = next(t for t in map(load_task, list_cards("tasks"))
+                    if getattr(t, "base", None) == robot.base)
+    worlds = BatchedLocomotionWorlds(robot, task, episodes, episode_steps)
+    obs = worlds.reset(np.arange(DIAG_SEED, DIAG_SEED + episodes))
+    low, high = worlds.action_low_high
+    rng = np.random.default_rng(DIAG_SEED)
+    alive = np.ones(episodes, bool)
+    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for _ in range(episode_steps):
+        noise = rng.normal(0.0, noise_std, (episodes, len(low)))
+        action = np.clip(act(obs) + noise, low, high).astype(np.float32)
+        next_obs, _, term, _, _ = worlds.step(action)
+        rows.append((obs[alive], action[alive], next_obs[alive]))
+        alive &= ~term
+        if not alive.any():
+            break
+        obs = next_obs
+    return tuple(np.concatenate(part) for part in zip(*rows, strict=True))
 
 
 @dataclass
@@ -188,6 +264,7 @@ class DynamicsDiagnostics:
 
     rank_correlation: float
     feasible_fraction: float
+    called_feasible_fraction: float
     delta_r_feasible: list[float]
     delta_r_infeasible: list[float]
     calibration: Calibration
@@ -199,6 +276,7 @@ class DynamicsDiagnostics:
         cal = self.calibration
         return {"rank_correlation": _finite(self.rank_correlation),
                 "feasible_fraction": self.feasible_fraction,
+                "called_feasible_fraction": self.called_feasible_fraction,
                 "heldout_accuracy_sa": cal.accuracy_sa, "heldout_accuracy_sas": cal.accuracy_sas,
                 "heldout_ece_sas": cal.ece_sas, "saturated": self.saturated,
                 "delta_r_feasible_mean": _mean(self.delta_r_feasible),
@@ -230,6 +308,7 @@ def diagnose(classifiers, check: FeasibilityCheck, heldout_source: tuple,
     feasible = check.feasible
     return DynamicsDiagnostics(
         rank_correlation=rank, feasible_fraction=float(feasible.mean()),
+        called_feasible_fraction=float((delta >= CALLED_FEASIBLE).mean()),
         delta_r_feasible=[float(x) for x in delta[feasible][:max_hist]],
         delta_r_infeasible=[float(x) for x in delta[~feasible][:max_hist]],
         calibration=cal, saturated=is_saturated(cal.accuracy_sas, rank))

@@ -7,6 +7,8 @@ allows through these functions, never by testing which family a card belongs to:
   and ``checkpoint_state()`` / ``restore_checkpoint_state()`` for a bit-exact resume;
 - :func:`target_reward`: r(s, a, s') of a task from a transition and, where the family needs
   them, the step's recorded reward signals (locomotion: x velocity, health, contacts);
+- :func:`terminated`: whether a step ending in an observation ends its episode (for steps
+  a dynamics model predicted);
 - :func:`relabels_goals`: whether a task family has goals a source transition can be seen
   with (the reacher's goal region; rotation about the base joint is a reacher thing).
 """
@@ -53,4 +55,16 @@ def target_reward(task: AnyTaskCard, obs: Any, action: Any, next_obs: Any,
     return locomotion_reward(task, LocomotionSignals(*columns), action)
 
 
-__all__ = ["layout_of", "make_world", "relabels_goals", "target_reward"]
+def terminated(robot: AnyRobotCard, task: AnyTaskCard, next_obs: Any) -> Any:
+    """Whether a step that ends in ``next_obs`` ends its episode (numpy or torch bools), for
+    steps no simulator took (a dynamics model's rollouts): a reacher runs to its time
+    limit; a locomotion task whose robot falls ends there (Gymnasium's ``is_healthy``)."""
+    if card_family(robot) == "reacher" or not getattr(task, "terminate_when_unhealthy", False):
+        return next_obs[..., 0] != next_obs[..., 0]  # all false, same type and shape
+    from rc_offline.envs.locomotion.model import BASE_DYNAMICS
+    from rc_offline.envs.locomotion.world import healthy_from_obs
+
+    return ~healthy_from_obs(BASE_DYNAMICS[robot.base], next_obs)
+
+
+__all__ = ["layout_of", "make_world", "relabels_goals", "target_reward", "terminated"]

@@ -89,6 +89,8 @@ class TransferConfig:
                            "steps, a per-domain action encoder over a shared state trunk) or "
                            "target (the target steps alone)", "both",
                            choices=("both", "target"))
+    model_train_every: int = spec("model mode: updates per gradient step of the model (one "
+                                  "step costs about half a SAC update)", 2, min=1)
     model_warmup: int = spec("model mode: target transitions seen before the first rollout",
                              200, min=1)
     task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)

@@ -65,10 +65,10 @@ def plot_dynamics_diagnostics(diag: dict, out_png: Path, title: str = "") -> Pat
     if values:
         lo, hi = min(values), max(values)
         edges = [lo + (hi - lo) * i / 40 for i in range(41)] if hi > lo else 10
-        ax2.hist(feasible, bins=edges, alpha=0.6, density=True,
-                 label=f"feasible in target ({len(feasible)})")
-        ax2.hist(infeasible, bins=edges, alpha=0.6, density=True,
-                 label=f"infeasible ({len(infeasible)})")
+        for part, label in ((feasible, "feasible in target"), (infeasible, "infeasible")):
+            if part:  # a density of no values is 0/0 (every source step may be infeasible)
+                ax2.hist(part, bins=edges, alpha=0.6, density=True,
+                         label=f"{label} ({len(part)})")
     rank = diag.get("rank_correlation")
     ax2.set_xlabel("delta_r_dynamics on source transitions")
     ax2.set_title(f"rank correlation with -gap: {rank:.2f}" if rank is not None else

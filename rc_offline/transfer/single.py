@@ -193,9 +193,13 @@ class TransferRun:
         self.agent = self.new_agent(self.sac_config())
         self.observation_stats = self._observation_stats()
         self.scale_observations(self.agent)
-        self.classifiers = self._make_classifiers() if self.comp.dynamics else None
+        self.classifiers = (self._make_classifiers()
+                            if self.comp.dynamics and config.compensation != "model" else None)
         self.reward_model = self._make_reward_model() if self.comp.task and (
             config.target_reward_model or not config.source_rewards) else None
+        self.model_rollouts = (self._make_model_rollouts()
+                               if self.comp.dynamics and config.compensation != "classifier"
+                               else None)
         self._check_source_signals()
         self.updates = 0
         self.start_updates = 0 if config.baseline == "target" else min(config.start_updates,
@@ -391,6 +395,49 @@ class TransferRun:
                                   f"{self.source.name} -> {self.robot.name}/{self.task.name}")
         return {**diag.summary(), "saturated_during_run": self.saturation_warned}
 
+    def _make_model_rollouts(self):
+        """The model mode's part: a target dynamics model and its rollouts
+        (:mod:`.model_rollouts`), fed with this run's data and current policy."""
+        from rc_offline.envs.family import terminated
+        from rc_offline.transfer.model_rollouts import ModelRollouts, RolloutInputs
+
+        src = self.source
+
+        def source_target_reward(idx: torch.Tensor) -> torch.Tensor:
+            return self._source_target_reward(src.obs[idx], src.action[idx], src.next_obs[idx],
+                                              idx, src.reward[idx])
+
+        def source_states(n: int) -> torch.Tensor:
+            obs = src.obs[src.indices(n, self.generator)].clone()
+            if self.comp.task and self.relabels:  # start where the learner's source rows are
+                obs = self._relabel(obs, None, round(n * self.config.relabel_fraction))[0]
+            return obs
+
+        def act(obs: torch.Tensor) -> torch.Tensor:
+            return torch.as_tensor(self.agent.act(obs.cpu().numpy()), device=self.device)
+
+        exact = None
+        if not self.layout.signal_names and self.reward_model is None:
+            def exact(obs, action, next_obs):  # the reacher's reward needs only s'
+                return target_reward(self.task, obs, action, next_obs)
+
+        inputs = RolloutInputs(
+            source=src, target_buffer=self.target_buffer,
+            source_target_reward=source_target_reward, source_states=source_states, act=act,
+            terminated=lambda next_obs: terminated(self.robot, self.task, next_obs),
+            exact_reward=exact, generator=self.generator, device=self.device)
+        return ModelRollouts(self.config, self.layout.obs_dim, self.layout.act_dim, inputs)
+
+    def _source_target_reward(self, obs, action, next_obs, idx, reward) -> torch.Tensor:
+        """r_tgt of source transitions: the target task's reward where task compensation is
+        on (its formula, or the reward model), else the recorded source reward."""
+        if not self.comp.task:
+            return reward
+        if self.reward_model is not None:
+            return self.reward_model.predict(obs, action, next_obs)
+        signals = None if self.source.signals is None else self.source.signals[idx]
+        return target_reward(self.task, obs, action, next_obs, signals)
+
     def _make_reward_model(self):
         from rc_offline.compensation.task import RewardModelConfig
 
@@ -446,11 +493,7 @@ class TransferRun:
                 obs, next_obs = self._relabel(obs.clone(), next_obs.clone(), k)
                 if self.config.relabel_mode == "goal":  # recorded actions were for other goals
                     bc_mask[:k] = 0.0
-            if self.reward_model is not None:
-                r_tgt = self.reward_model.predict(obs, action, next_obs)
-            else:
-                signals = None if src.signals is None else src.signals[idx]
-                r_tgt = target_reward(self.task, obs, action, next_obs, signals)
+            r_tgt = self._source_target_reward(obs, action, next_obs, idx, reward)
             delta_task = r_tgt - reward
             reward = reward + self.config.w_task * delta_task
             stats["delta_r_task"] = delta_task.mean()
@@ -491,12 +534,18 @@ class TransferRun:
             parts, stats = [self._target_batch(size)], {}
         else:
             n_tgt = round(size * cfg.target_fraction) if self.target_buffer.size else 0
+            rollouts = self.model_rollouts
+            n_model = (round(size * cfg.model_fraction)
+                       if rollouts is not None and rollouts.size else 0)
+            n_model = min(n_model, size - n_tgt)
             parts, stats = [], {}
-            if size - n_tgt:
-                src, stats = self._source_batch(size - n_tgt)
+            if size - n_tgt - n_model:
+                src, stats = self._source_batch(size - n_tgt - n_model)
                 parts.append(src)
             if n_tgt:
                 parts.append(self._target_batch(n_tgt))
+            if n_model:  # after the source rows: exploration's scale pads past them
+                parts.append(rollouts.batch(n_model))
         keys = ("obs", "action", "reward", "next_obs", "done", "bc_mask", "awbc_mask")
         cat = {k: torch.cat([p[k] for p in parts]) for k in keys}
         if cfg.reward_scale != 1.0:
@@ -555,6 +604,11 @@ class TransferRun:
             self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
         metrics = dict((yield from self._update_classifiers()))
         metrics.update((yield from self._update_reward_model()))
+        if self.model_rollouts is not None:
+            if self.updates % self.config.model_train_every == 0:
+                metrics.update(self.model_rollouts.train_step())
+            if self.model_rollouts.due(self.updates):
+                metrics.update(self.model_rollouts.rollout())
         batch, stats = self._batch()
         metrics.update((yield self.agent, batch))
         metrics.update(stats)
@@ -583,6 +637,8 @@ class TransferRun:
         if self.reward_model is not None:
             out.update({f"reward_model.{k}": v for k, v in self.reward_model.state_dict().items()})
         out.update(self.target_buffer.tensors())
+        if self.model_rollouts is not None:
+            out.update(self.model_rollouts.tensors())
         if self.online is not None:
             out.update(self.source.online_tensors())
         out["explore.target"] = self.explorer.state_tensor()
@@ -612,6 +668,8 @@ class TransferRun:
                 {k[13:]: v for k, v in tensors.items() if k.startswith("reward_model.")})
         if "target_buffer.obs" in tensors:
             self.target_buffer.load(tensors)
+        if self.model_rollouts is not None:
+            self.model_rollouts.load(tensors)
         if self.online is not None:  # online episodes restart; the buffer is kept
             self.source.load_online(tensors)
         torch.set_rng_state(tensors["rng.torch"])
@@ -685,7 +743,26 @@ class TransferRun:
         diagnostics = self._final_dynamics_diagnostics()
         if diagnostics is not None:
             summary["dynamics_diagnostics"] = diagnostics
+        if self.model_rollouts is not None:
+            summary["model_diagnostics"] = self._final_model_diagnostics()
         return summary
+
+    def _final_model_diagnostics(self) -> dict:
+        """model_diagnostics.json: the model's one- and multi-step errors on held-out target
+        episodes of the final policy (sampled actions, a fixed seed of their own)."""
+        from rc_offline.compensation.diagnostics import DIAG_SEED
+        from rc_offline.transfer.model_rollouts import heldout_episodes
+
+        state = torch.get_rng_state()  # the policy's sampled actions: leave no trace
+        try:
+            torch.manual_seed(DIAG_SEED)
+            episodes = heldout_episodes(lambda obs: self.agent.act(obs), self.robot, self.task,
+                                        DIAG_SEED, device=self.device)
+        finally:
+            torch.set_rng_state(state)
+        data = self.model_rollouts.diagnostics(episodes)
+        self.rundir.write_json("model_diagnostics.json", data)
+        return data
 
     def _log_online_rollouts(self) -> None:
         from rc_offline import __version__
@@ -718,7 +795,8 @@ class TransferRun:
             "final_score": latest.get("eval_score"), "final_success": latest.get("eval_success"),
             "expert_return": self.refs.expert, "floor_return": self.refs.floor,
             "compensation": {"dynamics": self.comp.dynamics, "task": self.comp.task,
-                             "notes": self.comp.notes},
+                             "dynamics_mode": self.config.compensation if self.comp.dynamics
+                             else None, "notes": self.comp.notes},
             "exploration": self.explorer.state_dict(),
             "wall_s": self.wall_s,
         }
@@ -729,7 +807,8 @@ METRIC_COLUMNS = (
     "eval_final_distance", "classifier_loss", "acc_sa", "acc_sas", "delta_r_dynamics",
     "delta_r_task", "delta_r_clipped", "alpha", "critic_loss", "actor_loss", "alpha_loss",
     "q_mean", "entropy", "bc_loss", "reward_model_loss", "theta", "dyn_rank_corr",
-    "acc_sas_clean", "updates_per_s", "wall_s")
+    "acc_sas_clean", "model_loss", "model_cut_fraction", "model_penalty", "updates_per_s",
+    "wall_s")
 
 
 def _shown(value: str | float, fmt: str) -> str:

@@ -3,6 +3,8 @@ and a batched stepper; unshifted cards step exactly like ``gymnasium.make(base)`
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -72,6 +74,29 @@ def is_healthy(dyn: BaseDynamics, qpos: np.ndarray, qvel: np.ndarray) -> np.ndar
         slo, shi = dyn.healthy_state_range
         rest = state[:, 2:]
         ok &= np.logical_and(slo < rest, rest < shi).all(axis=1)
+    return ok
+
+
+def healthy_from_obs(dyn: BaseDynamics, obs: Any) -> Any:
+    """:func:`is_healthy` read from observations (numpy or torch, (..., obs_dim)), for steps
+    no simulator took (a dynamics model's predictions). Exact for HalfCheetah, Walker2d and
+    Ant; for Hopper the observation clips qvel to +-10, inside the +-100 health bound, so
+    only a velocity beyond 100 (which falls anyway) is missed."""
+    import torch
+
+    if dyn.health == "none":
+        return obs[..., 0] == obs[..., 0]  # all true, same type and shape
+    z = obs[..., 0]  # the first observed qpos: z (Hopper, Walker2d: qpos[1]; Ant: qpos[2])
+    (zlo, zhi), (alo, ahi) = dyn.healthy_z_range, dyn.healthy_angle_range
+    finite = (torch.isfinite(obs) if isinstance(obs, torch.Tensor) else np.isfinite(obs))
+    if dyn.health == "ant":
+        return finite.all(-1) & (zlo <= z) & (z <= zhi)
+    angle = obs[..., 1]
+    ok = (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
+    if dyn.health == "hopper":
+        slo, shi = dyn.healthy_state_range
+        rest = obs[..., 1:]
+        ok = ok & ((slo < rest) & (rest < shi)).all(-1)
     return ok
 
 
