@@ -24,10 +24,12 @@ variants:
   low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
   low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
   low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
   high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers)
   high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
   high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
   high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
+  high_r_online: {budget: high_r, source_online: true}  # DARC's setting: the source simulator stepped too
   target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
   target_high_r: {baseline: target, budget: high_r}
   target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for

@@ -95,6 +95,7 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
         assert loaded.configs["low_r_model"].compensation == "model"
         assert loaded.configs["high_r_both"].compensation == "both"
         assert not loaded.configs["low_r_no_dyn"].dynamics_compensation
+        assert loaded.configs["high_r_online"].source_online
 
 
 def test_a_replay_source_is_compared_by_world_only(tmp_path):

@@ -139,6 +139,9 @@ def _budget_sweep(tmp_path: Path) -> tuple[Path, dict]:
                     "rank_correlation": 0.5, "feasible_fraction": 0.4,
                     "delta_r_feasible_mean": 0.0, "delta_r_infeasible_mean": -1.0,
                     "saturated": seed == 1}
+                summary["model_diagnostics"] = {"model_error_1": 0.1 * (seed + 1),
+                                                "model_error_5": 0.5, "model_cut_fraction": 0.0,
+                                                "model_error_1_as_source": 0.4}
             path.write_text(json.dumps(summary))
             line = ("target only" if baseline == "target" else
                     "compensated (Δr_dyn on)" if dynamics else "compensated, no Δr_dyn")
@@ -162,6 +165,8 @@ def test_budget_curve_and_diagnostics_tables(tmp_path):
     md = (tmp_path / "reports" / "results.md").read_text()
     assert "Final score against target budget" in md
     assert "| b100_algo | 2 | 0.905 |" in md and "1/2 |" in md  # means, saturated count
+    assert "Model-mode diagnostics" in md
+    assert "| b100_algo | 2 | 0.150 | 0.500 | 0.400 | 0.000 |" in md  # means over seeds
 
 
 def test_a_plain_recipe_is_no_budget_sweep(runs, tmp_path):

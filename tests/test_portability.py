@@ -36,3 +36,16 @@ def test_docs_give_dates_not_rounds_of_work():
         text = doc.read_text()
         assert not heading.search(text), (doc, heading.search(text))
         assert not round_of_work.search(text), (doc, round_of_work.search(text))
+
+
+def test_method_lists_every_transfer_knob():
+    """docs/METHOD.md's knob table names every TransferConfig field (a new knob is
+    documented with its default where it is chosen)."""
+    import dataclasses
+
+    from rc_offline.transfer.config import TransferConfig
+
+    text = (ROOT / "docs" / "METHOD.md").read_text()
+    table = text.split("### `TransferConfig`", 1)[1].split("###", 1)[0]
+    missing = [f.name for f in dataclasses.fields(TransferConfig) if f"`{f.name}`" not in table]
+    assert not missing, f"docs/METHOD.md, TransferConfig table lacks {missing}"

@@ -202,3 +202,28 @@ def test_locomotion_transitions_replay_from_their_observations(cheetah_source):
                           t.next_observation)
     clipped = (np.abs(t.observation[:, 5:]) >= 10.0 - 1e-6).any(1)
     assert gap[~clipped].max() < 1e-4
+
+
+def test_the_locomotion_source_simulator_steps_online(tmp_path, cheetah_source):
+    """DARC's setting on HalfCheetah: the free source world stepped with the current
+    policy, its steps (signals included) in the source buffer and logged as a dataset."""
+    from rc_offline.data.buffer import load_dataset
+
+    config = TransferConfig(source=[str(cheetah_source)], robot="halfcheetah-gravity-0.5",
+                            task="halfcheetah-backward", source_online=True, source_envs=2,
+                            **{**TINY, "updates": 60})
+    run = TransferRun(config, 0, _rundir(tmp_path), progress=False)
+    fixed = run.source.fixed_size
+    for _ in range(config.updates):
+        run.step()
+    online = run.source.size - fixed
+    assert online == config.updates == run.online.steps  # one source step per update
+    assert run.source.signals[fixed: run.source.size].abs().sum() > 0  # recorded, not zeros
+    run.online.worlds.episode_steps = 20  # end the running episodes, as a time limit would
+    run.source.reserve(40)
+    for _ in range(20):
+        run.online.step(lambda obs: np.zeros((len(obs), 6), np.float32))
+    run._log_online_rollouts()  # as the run's end does
+    path = run.rundir.path / "source_rollouts"
+    logged = load_dataset(path)
+    assert len(logged.observation) > 0 and logged.signals.shape[1] == 6

@@ -325,7 +325,9 @@ def budget_markdown(table: pd.DataFrame) -> str:
 
 
 DIAGNOSTIC_KEYS = ("heldout_accuracy_sas", "heldout_ece_sas", "rank_correlation",
-                   "feasible_fraction", "delta_r_feasible_mean", "delta_r_infeasible_mean")
+                   "feasible_fraction", "called_feasible_fraction", "delta_r_feasible_mean",
+                   "delta_r_infeasible_mean")
+MODEL_KEYS = ("model_error_1", "model_error_5", "model_error_1_as_source", "model_cut_fraction")
 
 
 def diagnostics_table(records: list[RunRecord]) -> pd.DataFrame:
@@ -348,13 +350,39 @@ def diagnostics_table(records: list[RunRecord]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def model_table(records: list[RunRecord]) -> pd.DataFrame:
+    """Per variant of the model mode: the dynamics model's held-out errors (means over
+    seeds) and the share of its predicted steps cut at the observation bounds."""
+    rows = []
+    for variant in variant_order(records):
+        diags = [r.summary["model_diagnostics"] for r in records
+                 if r.variant == variant and r.summary.get("model_diagnostics")]
+        if diags:
+            rows.append({"variant": variant, "n_seeds": len(diags),
+                         **{k: float(np.nanmean([d.get(k, np.nan) for d in diags]))
+                            for k in MODEL_KEYS}})
+    return pd.DataFrame(rows)
+
+
+def model_markdown(table: pd.DataFrame) -> str:
+    head = ("| variant | seeds | 1-step error | 5-step error | 1-step error, asked as source | "
+            "steps cut at the bounds |")
+    rule = "|---|" + "|".join("---:" for _ in range(5)) + "|"
+    body = [f"| {r.variant} | {r.n_seeds} | {_fmt(r.model_error_1, 3)} | "
+            f"{_fmt(r.model_error_5, 3)} | {_fmt(r.model_error_1_as_source, 3)} | "
+            f"{_fmt(r.model_cut_fraction, 3)} |" for r in table.itertuples()]
+    return "\n".join([head, rule, *body])
+
+
 def diagnostics_markdown(table: pd.DataFrame) -> str:
     head = ("| variant | seeds | held-out acc q_sas | ECE | rank corr (Δr_dyn, −gap) | "
-            "feasible share | mean Δr_dyn feasible | mean Δr_dyn infeasible | saturated |")
-    rule = "|---|" + "|".join("---:" for _ in range(8)) + "|"
+            "feasible share | called feasible | mean Δr_dyn feasible | mean Δr_dyn infeasible "
+            "| saturated |")
+    rule = "|---|" + "|".join("---:" for _ in range(9)) + "|"
     body = [f"| {r.variant} | {r.n_seeds} | {_fmt(r.heldout_accuracy_sas, 3)} | "
             f"{_fmt(r.heldout_ece_sas, 3)} | {_fmt(r.rank_correlation, 2)} | "
-            f"{_fmt(r.feasible_fraction, 2)} | {_fmt(r.delta_r_feasible_mean, 2)} | "
+            f"{_fmt(r.feasible_fraction, 2)} | {_fmt(r.called_feasible_fraction, 2)} | "
+            f"{_fmt(r.delta_r_feasible_mean, 2)} | "
             f"{_fmt(r.delta_r_infeasible_mean, 2)} | {r.saturated}/{r.n_seeds} |"
             for r in table.itertuples()]
     return "\n".join([head, rule, *body])
@@ -544,6 +572,11 @@ def _write_files(out: Path, runs: dict, unfinished: dict, videos: dict, runs_dir
                    "calibration; rank correlation of Δr_dyn with minus the true gap of source "
                    "transitions replayed in the target):", "", diagnostics_markdown(diag), ""]
             md += [f"![{f.stem}]({f.name})" for f in figures] + [""]
+        model = model_table(runs[recipe])
+        if len(model):
+            md += ["Model-mode diagnostics (root mean squared error of the dynamics model's "
+                   "ensemble mean on held-out target episodes, in units of each observation "
+                   "dimension's spread; 5 steps open loop):", "", model_markdown(model), ""]
         if unfinished.get(recipe):
             md += [f"{unfinished[recipe]} unfinished run(s) left out; `rc-offline run "
                    f"{recipe}` resumes them.", ""]

@@ -24,14 +24,6 @@ class OnlineSource:
     """N source worlds, one step each per call; transitions go into ``source``."""
 
     def __init__(self, source: SourceData, goal_task: TaskCard, n: int, seed: int):
-        from rc_offline.envs.layout import layout_of
-
-        if not layout_of(source.robot).goal_conditioned:  # rollouts here draw reacher goals
-            from rc_offline.errors import RcOfflineError
-
-            raise RcOfflineError(f"--source-online: the source simulator of {source.name} "
-                                 "cannot be stepped online yet (only reacher worlds); drop "
-                                 "--source-online")
         self.source, self.goal_task = source, goal_task
         self.worlds = BatchedWorlds(source.robot, source.task, n)
         self.rng = np.random.default_rng([seed, 3])
@@ -85,3 +77,71 @@ class OnlineSource:
 
         tr = self.transitions(metadata)
         return None if tr is None else write_dataset(tr, out)
+
+
+class OnlineLocomotionSource:
+    """:class:`OnlineSource` for a locomotion source world: N worlds, each reset on its own
+    when it falls or hits the time limit; steps keep their reward signals, so the target
+    task's reward is recomputed on them as on the fixed data."""
+
+    def __init__(self, source: SourceData, n: int, seed: int):
+        from rc_offline.envs.locomotion import BatchedLocomotionWorlds
+
+        self.source = source
+        self.worlds = BatchedLocomotionWorlds(source.robot, source.task, n)
+        self.low, self.high = self.worlds.action_low_high
+        rng = np.random.default_rng([seed, 3])
+        self.obs = self.worlds.reset(rng.integers(2**31, size=n))
+        self.steps = 0
+        self._running: list[list[tuple]] = [[] for _ in range(n)]
+        self._finished: list[list[tuple]] = []
+
+    def step(self, act: Callable[[np.ndarray], np.ndarray]) -> None:
+        action = np.clip(act(self.obs), self.low, self.high).astype(np.float32)
+        next_obs, reward, done, truncated, signals = self.worlds.step(action)
+        signals = np.stack([np.asarray(v, np.float64) for v in signals], axis=1)
+        device = self.source.obs.device
+
+        def t(x):
+            return torch.as_tensor(np.asarray(x), dtype=torch.float32, device=device)
+
+        self.source.append(obs=t(self.obs), action=t(action), reward=t(reward),
+                           next_obs=t(next_obs), done=t(done), signals=t(signals))
+        ended = done | truncated
+        for i in range(self.worlds.n):
+            self._running[i].append((self.obs[i], action[i], next_obs[i], reward[i], done[i],
+                                     truncated[i], signals[i]))
+            if ended[i]:
+                self._finished.append(self._running[i])
+                self._running[i] = []
+        self.steps += self.worlds.n
+        self.obs = (self.worlds.reset_worlds(np.flatnonzero(ended)) if ended.any()
+                    else next_obs)
+
+    def transitions(self, metadata: dict) -> Transitions | None:
+        """Finished online episodes in the order they ended."""
+        if not self._finished:
+            return None
+        cols = [np.stack([row[i] for ep in self._finished for row in ep]) for i in range(7)]
+        lengths = [len(ep) for ep in self._finished]
+        obs, action, next_obs, reward, done, truncated, signals = cols
+        return Transitions(obs, action, next_obs, reward, done.astype(bool),
+                           truncated.astype(bool),
+                           episode_index=np.repeat(np.arange(len(lengths)), lengths),
+                           frame_index=np.concatenate([np.arange(n) for n in lengths]),
+                           metadata=metadata, signals=signals)
+
+    def write_dataset(self, out: Path, metadata: dict) -> Path | None:
+        from rc_offline.data.lerobot_io import write_dataset
+
+        tr = self.transitions(metadata)
+        return None if tr is None else write_dataset(tr, out)
+
+
+def online_source(source: SourceData, goal_task: TaskCard, n: int, seed: int):
+    """The free source simulator of ``source``'s world, of whichever family it is."""
+    from rc_offline.cards import card_family
+
+    if card_family(source.robot) == "locomotion":
+        return OnlineLocomotionSource(source, n, seed)
+    return OnlineSource(source, goal_task, n, seed)

@@ -230,13 +230,13 @@ class TransferRun:
         cfg = self.config
         if not cfg.source_online or self.source is None or cfg.source_steps_per_update <= 0:
             return None, 0
-        from rc_offline.transfer.online import OnlineSource
+        from rc_offline.transfer.online import online_source
 
         n = cfg.source_envs
         every = max(1, round(n / cfg.source_steps_per_update))
         self.source.reserve(n * (cfg.updates // every + 1))
         goal_task = self.task if self.comp.task else self.source.task
-        return OnlineSource(self.source, goal_task, n, self.seed), every
+        return online_source(self.source, goal_task, n, self.seed), every
 
     # -- set-up -----------------------------------------------------------------------------
     def _load_source(self) -> SourceData:

@@ -53,9 +53,13 @@ class SourceData:
     def indices(self, n: int, generator: torch.Generator) -> torch.Tensor:
         return torch.randint(0, self.size, (n,), generator=generator, device=self.obs.device)
 
+    def fields(self) -> tuple[str, ...]:
+        """The per-transition tensors (reward signals where the source has them)."""
+        return _FIELDS if self.signals is None else (*_FIELDS, "signals")
+
     def reserve(self, extra: int) -> None:
         """Grow capacity by ``extra`` transitions once, so appends never reallocate."""
-        for name in _FIELDS:
+        for name in self.fields():
             old = getattr(self, name)
             new = torch.zeros((self.size + extra, *old.shape[1:]), dtype=old.dtype,
                               device=old.device)
@@ -66,18 +70,19 @@ class SourceData:
         n = int(columns["obs"].shape[0])
         if self.size + n > self.obs.shape[0]:
             raise RuntimeError("source buffer capacity exceeded; reserve() more")
-        for name in _FIELDS:
+        for name in self.fields():
             getattr(self, name)[self.size: self.size + n] = columns[name]
         self.size += n
 
     def online_tensors(self) -> dict[str, torch.Tensor]:
         """The appended (online) part, for checkpoints."""
-        return {f"online.{k}": getattr(self, k)[self.fixed_size: self.size] for k in _FIELDS}
+        return {f"online.{k}": getattr(self, k)[self.fixed_size: self.size]
+                for k in self.fields()}
 
     def load_online(self, tensors: dict[str, torch.Tensor]) -> None:
         self.size = self.fixed_size
         if "online.obs" in tensors:
-            self.append(**{k: tensors[f"online.{k}"] for k in _FIELDS})
+            self.append(**{k: tensors[f"online.{k}"] for k in self.fields()})
 
 
 def ensure_default_source(path: Path, quiet: bool = False) -> None:
