@@ -262,3 +262,39 @@ def test_cli_dry_run(capsys):
     assert "unknown variant 'sauce'" in capsys.readouterr().err
     assert main(["run", "v55"]) == 2
     assert "did you mean" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["odrl-hopper-gravity", "odrl-halfcheetah-task",
+                                  "dyn-obstacle"])
+def test_cli_dry_run_of_the_model_mode_recipes(capsys, name):
+    from rc_offline.cli import main
+
+    assert main(["run", name, "--dry-run", "--seeds", "3"]) == 0
+    out = capsys.readouterr().out
+    runs = len(load_recipe(name).configs) * 3
+    assert f"{name}: {runs} runs" in out
+    if name != "odrl-halfcheetah-task":
+        assert "model" in out  # the model-mode variants are listed
+
+
+def test_a_replay_source_is_exported_from_its_training_run(tmp_path):
+    """``policy: replay:RUN`` makes the dataset from the run's target buffer on demand
+    (D4RL's medium-replay), and a run's policy source rolls that run's policy out."""
+    from rc_offline.data.buffer import load_dataset
+    from rc_offline.experiments.jobs import collect_dataset
+    from rc_offline.experiments.recipes import DatasetSpec
+    from rc_offline.transfer.config import TransferConfig
+    from rc_offline.transfer.single import run_transfer
+
+    config = TransferConfig(robot="hopper-v5", task="hopper-forward", baseline="target",
+                            budget=60, updates=60, batch_size=32, eval_every=60,
+                            eval_episodes=1, checkpoint_every=60)
+    run, _ = run_transfer(config, 0, tmp_path / "source-run", progress=False, video=False)
+    replay = DatasetSpec(robot="hopper-v5", task="hopper-forward", policy=f"replay:{run}",
+                         dataset="hopper-replay")
+    collect_dataset(replay, tmp_path / "hopper-replay", log=lambda line: None)
+    assert len(load_dataset(tmp_path / "hopper-replay").observation) == 60
+    rolled = DatasetSpec(robot="hopper-v5", task="hopper-forward",
+                         policy=f"run-stochastic:{run}", episodes=2, dataset="hopper-rolled")
+    collect_dataset(rolled, tmp_path / "hopper-rolled", log=lambda line: None)
+    assert load_dataset(tmp_path / "hopper-rolled").episode_index.max() == 1

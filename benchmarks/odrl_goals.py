@@ -1,0 +1,166 @@
+"""The field's shifts: every ODRL recipe's finished runs in one table, against the goals.
+
+Reads ``runs/odrl-*/<variant>/seed*/summary.json`` (and the dyn-* reacher recipes for the
+model mode), prints per recipe the final normalised score, mean ± std over seeds (raw
+return beside it), of each variant that ran, the zero-shot score of the source policy (the
+medium policy, deterministic, on the recipe's own evaluation set), the diagnostics, and each
+goal of "the field's shifts" as met, missed or not measured, with the numbers.
+
+    .venv/bin/python benchmarks/odrl_goals.py [--runs-dir runs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rc_offline.experiments.recipes import load_recipe, recipe_path
+
+SHIFTS = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper")
+          for k in ("gravity", "friction", "kinematic", "morph")]
+OTHER = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper") for k in ("gravity-replay", "task",
+                                                                        "both")]
+REACHER = ["dyn-obstacle", "dyn-friction", "dyn-stop", "dyn-broken"]
+COLUMNS = ["low_r_algo", "low_r_no_dyn", "low_r_model", "low_r_both", "low_r_online", "target",
+           "high_r_algo", "high_r_no_dyn", "high_r_model", "high_r_both", "high_r_online",
+           "target_high_r", "target_100k"]
+
+
+def finished(runs: Path, recipe: str, variant: str) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted((runs / recipe / variant).glob(
+        "seed*/summary.json"))]
+
+
+def stat(summaries: list[dict], key: str = "final_score") -> tuple[float, float, int]:
+    values = np.array([s[key] for s in summaries if isinstance(s.get(key), float)])
+    if not len(values):
+        return math.nan, math.nan, 0
+    return float(values.mean()), float(values.std()), len(values)
+
+
+def cell(summaries: list[dict]) -> str:
+    mean, std, n = stat(summaries)
+    if not n:
+        return "—"
+    ret = stat(summaries, "final_return")[0]
+    return f"{mean:.1f} ± {std:.1f} ({ret:.0f}, n={n})"
+
+
+def zero_shot(recipe: str) -> float:
+    """The source policy, deterministic, on the recipe's evaluation set (its episodes)."""
+    from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+    from rc_offline.transfer.single import load_policy
+
+    loaded = load_recipe(recipe)
+    config = loaded.configs["low_r_algo"]
+    run = loaded.recipe.sources[0].run_policy
+    agent = load_policy(Path(run))
+    result = evaluate(ActorPolicy(agent.act), config.robot, config.task, config.eval_episodes)
+    return references(config.robot, config.task, config.eval_episodes).score(result.mean_return)
+
+
+def best(scores: dict[str, tuple[float, float, int]], budget: str) -> tuple[str, float]:
+    """The best compensated variant (offline: not _online) at a budget."""
+    names = [f"{budget}_{k}" for k in ("algo", "model", "both")]
+    ran = [(n, scores[n][0]) for n in names if scores.get(n, (0, 0, 0))[2]]
+    return max(ran, key=lambda x: x[1]) if ran else ("—", math.nan)
+
+
+def diagnostics(summaries: list[dict]) -> str:
+    dyn = [s["dynamics_diagnostics"] for s in summaries if s.get("dynamics_diagnostics")]
+    mod = [s["model_diagnostics"] for s in summaries if s.get("model_diagnostics")]
+    parts = []
+    if dyn:
+        def m(k):
+            return np.nanmean([d[k] if d.get(k) is not None else np.nan for d in dyn])
+        parts.append(f"rank {m('rank_correlation'):.2f}, feasible {m('feasible_fraction'):.2f}, "
+                     f"called feasible {m('called_feasible_fraction'):.2f}")
+    if mod:
+        keys = [k for k in mod[0] if k.startswith("model_error_") and "source" not in k]
+        errors = ", ".join(f"{k[6:]} {np.mean([d[k] for d in mod]):.2f}" for k in keys)
+        parts.append(f"model {errors}, cut {np.mean([d['model_cut_fraction'] for d in mod]):.3f}")
+    return "; ".join(parts)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    goals: dict[str, list[str]] = {k: [] for k in ("g1", "g2", "g3", "g5", "g6")}
+    diag_lines = []
+    print("| recipe | zero-shot | " + " | ".join(COLUMNS) + " |")
+    print("|---|---:|" + "---:|" * len(COLUMNS))
+    for recipe in SHIFTS + OTHER:
+        if not recipe_path(recipe).exists() or not (args.runs_dir / recipe).exists():
+            continue
+        runs = {v: finished(args.runs_dir, recipe, v) for v in COLUMNS}
+        scores = {v: stat(s) for v, s in runs.items()}
+        shot = zero_shot(recipe)
+        print(f"| {recipe} | {shot:.1f} | " + " | ".join(cell(runs[v]) for v in COLUMNS) + " |")
+        for v, s in runs.items():
+            d = diagnostics(s)
+            if d:
+                diag_lines.append(f"- {recipe}/{v}: {d}")
+        name_hi, hi = best(scores, "high_r")
+        name_lo, lo = best(scores, "low_r")
+        if recipe in SHIFTS:
+            t10, t100 = scores["target_high_r"][0], scores["target_100k"][0]
+            goals["g1"].append(f"{recipe}: best@10k {name_hi} {hi:.1f} vs target@10k+20 "
+                               f"{t10 + 20:.1f}, zero-shot+10 {shot + 10:.1f} -> "
+                               f"{verdict(hi >= t10 + 20 and hi >= shot + 10, hi, t10)}")
+            goals["g2"].append(f"{recipe}: best@10k {hi:.1f} vs target_100k {t100:.1f} -> "
+                               f"{verdict(hi >= t100, hi, t100)}")
+            for b in ("low_r", "high_r"):
+                nd = scores[f"{b}_no_dyn"][0]
+                dyn = max(scores[f"{b}_{k}"][0] if scores[f"{b}_{k}"][2] else -math.inf
+                          for k in ("algo", "model", "both"))
+                goals["g3"].append(f"{recipe} {b}: best dynamics mode {dyn:.1f} vs no_dyn+5 "
+                                   f"{nd + 5:.1f} -> {verdict(dyn >= nd + 5, dyn, nd)}")
+        ours = [v for v in COLUMNS if v.startswith("low_r") and scores[v][2]]
+        worst = min((scores[v][0] for v in ours), default=math.nan)
+        goals["g5"].append(f"{recipe}: worst of ours @1k {worst:.1f} vs zero-shot {shot:.1f} "
+                           f"-> {verdict(worst >= shot, worst, shot)}")
+        if recipe.endswith("-task"):
+            goals["g6"].append(f"{recipe}: best@1k {lo:.1f} vs zero-shot+20 {shot + 20:.1f} -> "
+                               f"{verdict(lo >= shot + 20, lo, shot)}")
+    print()
+    print("Reacher gaps (model mode against the classifier's and none):")
+    for recipe in REACHER:
+        vid = recipe.replace("-", "_")
+        cols = [f"{vid}_low_r_{k}" for k in ("algo", "no_dyn", "model", "both")]
+        runs = {v: finished(args.runs_dir, recipe, v) for v in cols}
+        if any(runs.values()):
+            print(f"- {recipe}: " + ", ".join(f"{v.rsplit('_', 1)[1] if 'no_dyn' not in v else 'no_dyn'}"
+                                              f" {cell(s)}" for v, s in runs.items()))
+            for v, s in runs.items():
+                d = diagnostics(s)
+                if d:
+                    diag_lines.append(f"- {recipe}/{v}: {d}")
+    print()
+    print("Diagnostics (means over seeds):")
+    print("\n".join(diag_lines))
+    print()
+    titles = {"g1": "best compensated @10k >= target@10k + 20 and >= zero-shot + 10",
+              "g2": "best compensated @10k >= target-only SAC @100k",
+              "g3": "a dynamics mode >= no_dyn + 5",
+              "g5": "no variant of ours @1k below zero-shot",
+              "g6": "task gap: best @1k >= zero-shot + 20"}
+    for key, lines in goals.items():
+        print(f"Goal: {titles[key]}")
+        print("\n".join(f"  {line}" for line in lines) or "  (no runs)")
+
+
+def verdict(ok: bool, a: float, b: float) -> str:
+    if math.isnan(a) or math.isnan(b):
+        return "not measured"
+    return "met" if ok else "missed"
+
+
+if __name__ == "__main__":
+    main()
