@@ -143,6 +143,10 @@ def main() -> None:
                 if d:
                     diag_lines.append(f"- {recipe}/{v}: {d}")
     print()
+    hours = compute_hours(args.runs_dir, SHIFTS + OTHER + REACHER)
+    print(f"Compute: {hours:.2f} core-hours of finished runs (a variant's seeds share one "
+          "single-threaded process: its wall time counts once)")
+    print()
     print("Diagnostics (means over seeds):")
     print("\n".join(diag_lines))
     print()
@@ -154,6 +158,17 @@ def main() -> None:
     for key, lines in goals.items():
         print(f"Goal: {titles[key]}")
         print("\n".join(f"  {line}" for line in lines) or "  (no runs)")
+
+
+def compute_hours(runs: Path, recipes: list[str]) -> float:
+    """Core-hours of the finished runs: per variant the longest seed's wall time."""
+    total = 0.0
+    for recipe in recipes:
+        for variant in (runs / recipe).glob("*"):
+            walls = [json.loads(p.read_text()).get("wall_s") or 0.0
+                     for p in variant.glob("seed*/summary.json")]
+            total += max(walls, default=0.0)
+    return total / 3600
 
 
 def verdict(ok: bool, a: float, b: float) -> str:

@@ -95,7 +95,7 @@ def test_rollouts_never_leave_the_observation_bounds_silently(tmp_path, small_da
     assert ((kept >= low) & (kept <= high)).all()
     before = rollouts.size
     with torch.no_grad():  # a model that predicts far outside every state seen
-        rollouts.model.net.biases[-1][..., :10] += 1e4
+        rollouts.model.stack.net.biases[-1][..., :10] += 1e4
     metrics = rollouts.rollout()
     assert float(metrics["model_cut_fraction"]) == 1.0  # every step cut, and counted
     assert rollouts.size == before  # nothing kept
@@ -205,3 +205,40 @@ def test_a_killed_model_mode_run_resumes_to_the_uninterrupted_metrics(tmp_path, 
     for key in a:
         if key.startswith(("agent.", "model.", "model_buffer.")):
             assert torch.equal(a[key], b[key]), key
+
+
+def test_stacked_dynamics_models_follow_each_seed_alone():
+    """The seed axis: K seeds' ensembles as one stack take the steps each takes alone (up
+    to the stacked matmuls' round-off), and a seed's checkpoint is the one-seed layout."""
+    config = DynamicsModelConfig(members=2, hidden_sizes=(16, 16), batch_size=8)
+    stack = DynamicsModel(3, 2, config, seeds=2, init=False)
+    alone = []
+    for k in range(2):
+        torch.manual_seed(k)
+        stack.init_seed(k)
+        torch.manual_seed(k)
+        alone.append(DynamicsModel(3, 2, config))
+    data = [torch.Generator().manual_seed(10 + k) for k in range(2)]
+
+    def batch(g):
+        obs, action = torch.randn(2, 8, 3, generator=g), torch.randn(2, 8, 2, generator=g)
+        return (obs, action, obs + 0.1 * torch.randn(2, 8, 3, generator=g),
+                torch.randn(2, 8, generator=g), (torch.rand(2, 8, generator=g) > 0.5).float())
+
+    for _ in range(5):
+        batches = [batch(g) for g in data]
+        stacked = stack.update_seeds(batches)
+        for k, model in enumerate(alone):
+            assert float(stacked[k]["model_loss"]) == pytest.approx(
+                float(model.update(*batches[k])), rel=1e-5)
+    for k, model in enumerate(alone):
+        mine, theirs = stack.state_dict(k), model.state_dict()
+        assert mine.keys() == theirs.keys()
+        for key in theirs:
+            assert torch.allclose(mine[key].float(), theirs[key].float(), atol=1e-5), key
+        obs = torch.randn(4, 3)
+        a = stack.member(k).predict(obs, torch.zeros(4, 2), sample=False).next_obs
+        assert torch.allclose(a, model.predict(obs, torch.zeros(4, 2), sample=False).next_obs,
+                              atol=1e-5)
+    with pytest.raises(RuntimeError, match="update together"):
+        stack.update(*batches[0])

@@ -262,6 +262,8 @@ def assert_same_runs(together: Path, alone: Path, tolerance: float) -> None:
     dict(robot="arm2", task="manhattan"),  # both compensations, classifiers, relabelling
     dict(robot="arm2", task="manhattan", baseline="target"),
     dict(robot="arm2", task="euclid", explore_theta=1.0, target_reward_model=True),
+    dict(robot="arm2", task="manhattan", compensation="both", model_warmup=10,
+         model_rollout_every=10, model_rollout_starts=20, model_horizon=2),
 ])
 def test_seeds_run_together_as_they_run_alone(tmp_path, make_dataset, variant):
     """Statistical equivalence, here exact up to the stacked matmuls' round-off: 60 updates

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rc_offline.compensation.model import DynamicsModel, DynamicsModelConfig, prediction_errors
+from rc_offline.compensation.model import DynamicsModelMember, prediction_errors
 from rc_offline.transfer.config import TransferConfig
 
 MIN_TARGET_FOR_TRAINING = 32  # target steps before the model trains on them
@@ -50,10 +50,11 @@ class RolloutInputs:
 class ModelRollouts:
     """Target dynamics model, its rollout buffer and its share of the learner's batches."""
 
-    def __init__(self, config: TransferConfig, obs_dim: int, act_dim: int, inputs: RolloutInputs):
-        self.config, self.inputs = config, inputs
-        self.model = DynamicsModel(obs_dim, act_dim, DynamicsModelConfig(
-            members=config.model_ensemble, data=config.model_data), inputs.device)
+    def __init__(self, config: TransferConfig, model: DynamicsModelMember,
+                 inputs: RolloutInputs):
+        """``model``: this run's seed's member of a stacked dynamics model (the seed axis)."""
+        self.config, self.inputs, self.model = config, inputs, model
+        obs_dim, act_dim = model.stack.obs_dim, model.stack.act_dim
         src, n = inputs.source, min(len(inputs.source), STATS_SAMPLE)
         idx = src.indices(n, inputs.generator)
         self.model.set_stats(src.obs[idx], src.next_obs[idx] - src.obs[idx],
@@ -71,9 +72,11 @@ class ModelRollouts:
         self.counts = {"predicted": 0, "cut": 0}  # over the whole run
 
     # -- training ---------------------------------------------------------------------------
-    def train_step(self) -> dict[str, Tensor]:
+    def train_step(self):
         """One gradient step of every member, each on its own draw: half source, half target
-        steps (data=both; the source alone until there are target steps), or target only."""
+        steps (data=both; the source alone until there are target steps), or target only.
+        A request to the stacked model, as a generator (:func:`.seeds.lockstep`); returns
+        the step's metrics."""
         tb, src, gen = self.inputs.target_buffer, self.inputs.source, self.inputs.generator
         members, batch = self.model.config.members, self.model.config.batch_size
         have_target = tb.size >= MIN_TARGET_FOR_TRAINING
@@ -97,7 +100,7 @@ class ModelRollouts:
         # member-major: member m trains on rows m, m + members, ... (each an iid draw)
         shaped = [t.reshape(batch, members, *t.shape[1:]).transpose(0, 1)
                   for t in (obs, action, next_obs, reward, domain)]
-        return {"model_loss": self.model.update(*shaped)}
+        return (yield self.model, tuple(shaped))
 
     # -- rollouts ---------------------------------------------------------------------------
     def due(self, updates: int) -> bool:

@@ -38,6 +38,7 @@ from rc_offline.compensation.classifiers import (
     ClassifierMember,
     DomainClassifiers,
 )
+from rc_offline.compensation.model import DynamicsModel, DynamicsModelConfig, DynamicsModelMember
 from rc_offline.compensation.task import RewardModel, RewardModelConfig, RewardModelMember
 
 __all__ = ["SeedGroup", "SeedMember", "SeedSlot", "SeedStreams", "StepRequests", "active",
@@ -149,6 +150,16 @@ class SeedSlot:
         """This seed's member of a stacked target reward model."""
         def build(seeds: int, generators: list | None) -> RewardModel:
             return RewardModel(act_dim, config, device=device, seeds=seeds, init=False)
+
+        return self._member(build, config)
+
+
+    def dynamics_model(self, obs_dim: int, act_dim: int, config: DynamicsModelConfig,
+                       device: torch.device) -> DynamicsModelMember:
+        """This seed's member of a stacked target dynamics model (the model mode)."""
+        def build(seeds: int, generators: list | None) -> DynamicsModel:
+            return DynamicsModel(obs_dim, act_dim, config, device=device, seeds=seeds,
+                                 init=False)
 
         return self._member(build, config)
 

@@ -398,6 +398,7 @@ class TransferRun:
     def _make_model_rollouts(self):
         """The model mode's part: a target dynamics model and its rollouts
         (:mod:`.model_rollouts`), fed with this run's data and current policy."""
+        from rc_offline.compensation.model import DynamicsModelConfig
         from rc_offline.envs.family import terminated
         from rc_offline.transfer.model_rollouts import ModelRollouts, RolloutInputs
 
@@ -426,7 +427,11 @@ class TransferRun:
             source_target_reward=source_target_reward, source_states=source_states, act=act,
             terminated=lambda next_obs: terminated(self.robot, self.task, next_obs),
             exact_reward=exact, generator=self.generator, device=self.device)
-        return ModelRollouts(self.config, self.layout.obs_dim, self.layout.act_dim, inputs)
+        cfg = self.config
+        model = self.seed_slot.dynamics_model(
+            self.layout.obs_dim, self.layout.act_dim,
+            DynamicsModelConfig(members=cfg.model_ensemble, data=cfg.model_data), self.device)
+        return ModelRollouts(cfg, model, inputs)
 
     def _source_target_reward(self, obs, action, next_obs, idx, reward) -> torch.Tensor:
         """r_tgt of source transitions: the target task's reward where task compensation is
@@ -606,7 +611,7 @@ class TransferRun:
         metrics.update((yield from self._update_reward_model()))
         if self.model_rollouts is not None:
             if self.updates % self.config.model_train_every == 0:
-                metrics.update(self.model_rollouts.train_step())
+                metrics.update((yield from self.model_rollouts.train_step()))
             if self.model_rollouts.due(self.updates):
                 metrics.update(self.model_rollouts.rollout())
         batch, stats = self._batch()
