@@ -90,6 +90,8 @@ def diagnostics(summaries: list[dict]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="write the budget curves of the gravity recipes here (PNG)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     goals: dict[str, list[str]] = {k: [] for k in ("g1", "g2", "g3", "g5", "g6")}
@@ -158,6 +160,47 @@ def main() -> None:
     for key, lines in goals.items():
         print(f"Goal: {titles[key]}")
         print("\n".join(f"  {line}" for line in lines) or "  (no runs)")
+    if args.figure is not None:
+        print(f"figure: {budget_figure(args.runs_dir, SHIFTS[:1] + SHIFTS[4:5], args.figure)}")
+
+
+def budget_figure(runs: Path, recipes: list[str], out: Path) -> Path:
+    """One panel per recipe: final score against target budget for each variant family
+    (1k, 10k, and 100k where target-only SAC ran), the zero-shot policy as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = {"Δr_dyn (classifier)": ("low_r_algo", "high_r_algo"),
+             "model": ("low_r_model", "high_r_model"), "both": ("low_r_both", "high_r_both"),
+             "no Δr_dyn": ("low_r_no_dyn", "high_r_no_dyn"),
+             "target only": ("target", "target_high_r", "target_100k")}
+    budgets = (1_000, 10_000, 100_000)
+    fig, axes = plt.subplots(1, len(recipes), figsize=(5.2 * len(recipes), 3.8),
+                             constrained_layout=True, squeeze=False)
+    for ax, recipe in zip(axes[0], recipes, strict=True):
+        for i, (label, variants) in enumerate(lines.items()):
+            points = []
+            for b, v in zip(budgets, variants, strict=False):  # no 100k but for target only
+                mean, std, n = stat(finished(runs, recipe, v))
+                if n:
+                    points.append((b, mean, std))
+            if points:
+                x, y, e = zip(*points, strict=True)
+                ax.errorbar(x, y, yerr=e, marker="o", ms=4, capsize=3, color=f"C{i}",
+                            label=label)
+        ax.axhline(zero_shot(recipe), color="C7", ls="--", lw=1.2, label="zero-shot (medium)")
+        ax.set_xscale("log")
+        ax.set_xticks(budgets, ["1k", "10k", "100k"])
+        ax.set_xlabel("target steps")
+        ax.set_ylabel("final score (ODRL scale)")
+        ax.set_title(recipe, fontsize=9)
+        ax.grid(alpha=0.25)
+        ax.legend(fontsize=7)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
 
 
 def compute_hours(runs: Path, recipes: list[str]) -> float:

@@ -251,7 +251,9 @@ def budget_groups(records: list[RunRecord]) -> dict[str, dict[int, list[RunRecor
         if r.config.get("baseline") == "target":
             line = "target only"
         elif r.summary.get("compensation", {}).get("dynamics"):
-            line = "compensated (Δr_dyn on)"
+            mode = r.summary["compensation"].get("dynamics_mode") or "classifier"
+            line = {"classifier": "compensated (Δr_dyn on)", "model": "compensated (model)",
+                    "both": "compensated (Δr_dyn and model)"}[mode]
         else:
             line = "compensated, no Δr_dyn"
         budget = int(r.summary.get("target_budget", r.config.get("budget", 0)))
