@@ -28,6 +28,7 @@ variants:
   high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers)
   high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
   high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_model_low_bc: {budget: high_r, compensation: model, bc_weight: 0.5}  # the model mode with a fifth of the BC weight: less pull to the source policy
   high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
   high_r_online: {budget: high_r, source_online: true}  # DARC's setting: the source simulator stepped too
   target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
