@@ -26,9 +26,10 @@ SHIFTS = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper")
 OTHER = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper") for k in ("gravity-replay", "task",
                                                                         "both")]
 REACHER = ["dyn-obstacle", "dyn-friction", "dyn-stop", "dyn-broken"]
-COLUMNS = ["low_r_algo", "low_r_no_dyn", "low_r_model", "low_r_both", "low_r_online", "target",
-           "high_r_algo", "high_r_no_dyn", "high_r_model", "high_r_both", "high_r_online",
-           "target_high_r", "target_100k"]
+LOW = ["low_r_algo", "low_r_model", "low_r_both", "low_r_no_dyn", "low_r_online", "target"]
+HIGH = ["high_r_algo", "high_r_model", "high_r_model_low_bc", "high_r_both", "high_r_no_dyn",
+        "high_r_online", "target_high_r", "target_100k"]
+COLUMNS = LOW + HIGH
 
 
 def finished(runs: Path, recipe: str, variant: str) -> list[dict]:
@@ -48,7 +49,7 @@ def cell(summaries: list[dict]) -> str:
     if not n:
         return "—"
     ret = stat(summaries, "final_return")[0]
-    return f"{mean:.1f} ± {std:.1f} ({ret:.0f}, n={n})"
+    return f"{mean:.1f} ± {std:.1f} ({ret:.0f}, {n})"
 
 
 def zero_shot(recipe: str) -> float:
@@ -66,7 +67,7 @@ def zero_shot(recipe: str) -> float:
 
 def best(scores: dict[str, tuple[float, float, int]], budget: str) -> tuple[str, float]:
     """The best compensated variant (offline: not _online) at a budget."""
-    names = [f"{budget}_{k}" for k in ("algo", "model", "both")]
+    names = [f"{budget}_{k}" for k in ("algo", "model", "model_low_bc", "both")]
     ran = [(n, scores[n][0]) for n in names if scores.get(n, (0, 0, 0))[2]]
     return max(ran, key=lambda x: x[1]) if ran else ("—", math.nan)
 
@@ -96,15 +97,17 @@ def main() -> None:
     torch.set_num_threads(1)
     goals: dict[str, list[str]] = {k: [] for k in ("g1", "g2", "g3", "g5", "g6")}
     diag_lines = []
-    print("| recipe | zero-shot | " + " | ".join(COLUMNS) + " |")
-    print("|---|---:|" + "---:|" * len(COLUMNS))
+    rows: dict[str, list[str]] = {"low": [], "high": []}
     for recipe in SHIFTS + OTHER:
         if not recipe_path(recipe).exists() or not (args.runs_dir / recipe).exists():
             continue
         runs = {v: finished(args.runs_dir, recipe, v) for v in COLUMNS}
         scores = {v: stat(s) for v, s in runs.items()}
         shot = zero_shot(recipe)
-        print(f"| {recipe} | {shot:.1f} | " + " | ".join(cell(runs[v]) for v in COLUMNS) + " |")
+        for key, cols in (("low", LOW), ("high", HIGH)):
+            if any(runs[v] for v in cols):
+                rows[key].append(f"| {recipe} | {shot:.1f} | "
+                                 + " | ".join(cell(runs[v]) for v in cols) + " |")
         for v, s in runs.items():
             d = diagnostics(s)
             if d:
@@ -120,8 +123,8 @@ def main() -> None:
                                f"{verdict(hi >= t100, hi, t100)}")
             for b in ("low_r", "high_r"):
                 nd = scores[f"{b}_no_dyn"][0]
-                dyn = max(scores[f"{b}_{k}"][0] if scores[f"{b}_{k}"][2] else -math.inf
-                          for k in ("algo", "model", "both"))
+                dyn = max(scores[f"{b}_{k}"][0] if scores.get(f"{b}_{k}", (0, 0, 0))[2]
+                          else -math.inf for k in ("algo", "model", "model_low_bc", "both"))
                 goals["g3"].append(f"{recipe} {b}: best dynamics mode {dyn:.1f} vs no_dyn+5 "
                                    f"{nd + 5:.1f} -> {verdict(dyn >= nd + 5, dyn, nd)}")
         ours = [v for v in COLUMNS if v.startswith("low_r") and scores[v][2]]
@@ -131,6 +134,11 @@ def main() -> None:
         if recipe.endswith("-task"):
             goals["g6"].append(f"{recipe}: best@1k {lo:.1f} vs zero-shot+20 {shot + 20:.1f} -> "
                                f"{verdict(lo >= shot + 20, lo, shot)}")
+    for key, cols in (("low", LOW), ("high", HIGH)):
+        print(f"\nBudget {'1k' if key == 'low' else '10k (and 100k)'}: score ± std (return, seeds)")
+        print("| recipe | zero-shot | " + " | ".join(cols) + " |")
+        print("|---|---:|" + "---:|" * len(cols))
+        print("\n".join(rows[key]))
     print()
     print("Reacher gaps (model mode against the classifier's and none):")
     for recipe in REACHER:
