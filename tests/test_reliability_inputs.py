@@ -163,7 +163,8 @@ def test_observation_layouts_that_differ(broken, cli, tmp_path):
     (["transfer", "--task", "euclidean", "--baseline", "target", "--out", "r", *TINY],
      ["unknown task 'euclidean'", "did you mean 'euclid'"]),
     (["run", "v5", "--dry-run"], ["unknown recipe 'v5'", "did you mean", "'v5a'"]),
-    (["run", "qq", "--dry-run"], ["unknown recipe 'qq'", "known: ablation-dyn-stop", "h1, h2, v1"]),
+    (["run", "qq", "--dry-run"], ["unknown recipe 'qq'", "known: ablation-dyn-stop",
+                                 "h1, h2, odrl-", "v1, v10"]),
 ])
 def test_unknown_names_suggest_close_ones(argv, needles, cli):
     cli(argv, *needles)
