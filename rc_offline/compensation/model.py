@@ -36,8 +36,9 @@ class DynamicsModelConfig:
     """The target dynamics model's shape and training."""
 
     members: int = spec("ensemble members", 5, min=2)
-    hidden_sizes: tuple[int, ...] = spec("hidden layer widths (MBPO's four of 200 cost 15 ms "
-                                         "a step on one core, two of 200 9 ms)", (200, 200),
+    hidden_sizes: tuple[int, ...] = spec("hidden layer widths (a step of three of 200 took "
+                                         "20 ms on one core, two of 200 11 ms: "
+                                         "docs/BENCHMARKS.md)", (200, 200),
                                          min=1)
     lr: float = spec("Adam learning rate", 1e-3, min=0.0, strict_min=True)
     batch_size: int = spec("transitions per member per gradient step", 256, min=2)

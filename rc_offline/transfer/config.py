@@ -90,7 +90,7 @@ class TransferConfig:
                            "target (the target steps alone)", "both",
                            choices=("both", "target"))
     model_train_every: int = spec("model mode: updates per gradient step of the model (one "
-                                  "step costs about half a SAC update)", 2, min=1)
+                                  "step took 11 ms on one core: docs/BENCHMARKS.md)", 2, min=1)
     model_warmup: int = spec("model mode: target transitions seen before the first rollout",
                              200, min=1)
     task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)
