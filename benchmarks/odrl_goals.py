@@ -12,6 +12,7 @@ goal of "the field's shifts" as met, missed or not measured, with the numbers.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 from pathlib import Path
@@ -52,6 +53,7 @@ def cell(summaries: list[dict]) -> str:
     return f"{mean:.1f} ± {std:.1f} ({ret:.0f}, {n})"
 
 
+@functools.cache
 def zero_shot(recipe: str) -> float:
     """The source policy, deterministic, on the recipe's evaluation set (its episodes)."""
     from rc_offline.envs.evaluation import ActorPolicy, evaluate, references

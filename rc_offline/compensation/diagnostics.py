@@ -193,15 +193,10 @@ def policy_transitions(act, robot: RobotCard, task: TaskCard, episodes: int = 10
 
 def _locomotion_policy_transitions(act, robot, task, episodes: int, noise_std: float,
                                   episode_steps: int = 200) -> tuple:
-    """:func:`policy_transitions` on a locomotion robot (paired with any task of its base:
-    the reward plays no part), the first ``episode_steps`` steps of each episode, up to
-    its fall."""
-    from rc_offline.cards import list_cards, load_task
+    """:func:`policy_transitions` on a locomotion robot (the reward plays no part), the
+    first ``episode_steps`` steps of each episode, up to its fall."""
     from rc_offline.envs.locomotion import BatchedLocomotionWorlds
 
-    if getattr(task, "base", None) != robot.base:
-        task = next(t for t in map(load_task, list_cards("tasks"))
-                    if getattr(t, "base", None) == robot.base)
     worlds = BatchedLocomotionWorlds(robot, task, episodes, episode_steps)
     obs = worlds.reset(np.arange(DIAG_SEED, DIAG_SEED + episodes))
     low, high = worlds.action_low_high

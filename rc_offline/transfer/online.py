@@ -20,7 +20,20 @@ from rc_offline.envs.world import BatchedWorlds
 from rc_offline.transfer.sources import SourceData
 
 
-class OnlineSource:
+class _LoggedRollouts:
+    """What both online sources share: their finished episodes written as a dataset."""
+
+    def transitions(self, metadata: dict) -> Transitions | None:
+        raise NotImplementedError
+
+    def write_dataset(self, out: Path, metadata: dict) -> Path | None:
+        from rc_offline.data.lerobot_io import write_dataset
+
+        tr = self.transitions(metadata)
+        return None if tr is None else write_dataset(tr, out)
+
+
+class OnlineSource(_LoggedRollouts):
     """N source worlds, one step each per call; transitions go into ``source``."""
 
     def __init__(self, source: SourceData, goal_task: TaskCard, n: int, seed: int):
@@ -72,14 +85,7 @@ class OnlineSource:
                            episode_index=np.repeat(np.arange(episodes), steps),
                            frame_index=np.tile(np.arange(steps), episodes), metadata=metadata)
 
-    def write_dataset(self, out: Path, metadata: dict) -> Path | None:
-        from rc_offline.data.lerobot_io import write_dataset
-
-        tr = self.transitions(metadata)
-        return None if tr is None else write_dataset(tr, out)
-
-
-class OnlineLocomotionSource:
+class OnlineLocomotionSource(_LoggedRollouts):
     """:class:`OnlineSource` for a locomotion source world: N worlds, each reset on its own
     when it falls or hits the time limit; steps keep their reward signals, so the target
     task's reward is recomputed on them as on the fixed data."""
@@ -130,12 +136,6 @@ class OnlineLocomotionSource:
                            episode_index=np.repeat(np.arange(len(lengths)), lengths),
                            frame_index=np.concatenate([np.arange(n) for n in lengths]),
                            metadata=metadata, signals=signals)
-
-    def write_dataset(self, out: Path, metadata: dict) -> Path | None:
-        from rc_offline.data.lerobot_io import write_dataset
-
-        tr = self.transitions(metadata)
-        return None if tr is None else write_dataset(tr, out)
 
 
 def online_source(source: SourceData, goal_task: TaskCard, n: int, seed: int):

@@ -60,28 +60,21 @@ def observe(dyn: BaseDynamics, qpos: np.ndarray, qvel: np.ndarray,
 
 
 def is_healthy(dyn: BaseDynamics, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-    """Gymnasium v5's ``is_healthy`` of each row (strict bounds, except Ant's z)."""
-    if dyn.health == "none":
-        return np.ones(len(qpos), bool)
-    state = np.concatenate([qpos, qvel], axis=1)
-    (zlo, zhi), (alo, ahi) = dyn.healthy_z_range, dyn.healthy_angle_range
+    """Gymnasium v5's ``is_healthy`` of each row (strict bounds, except Ant's z): the rule
+    of :func:`healthy_from_obs` on the unclipped state, plus the finiteness of the
+    positions the observation leaves out (Ant checks its whole state)."""
+    ok = healthy_from_obs(dyn, np.concatenate([qpos[:, dyn.skip_qpos:], qvel], axis=1))
     if dyn.health == "ant":
-        z = state[:, 2]
-        return np.isfinite(state).all(axis=1) & (zlo <= z) & (z <= zhi)
-    z, angle = qpos[:, 1], qpos[:, 2]
-    ok = (zlo < z) & (z < zhi) & (alo < angle) & (angle < ahi)
-    if dyn.health == "hopper":
-        slo, shi = dyn.healthy_state_range
-        rest = state[:, 2:]
-        ok &= np.logical_and(slo < rest, rest < shi).all(axis=1)
+        ok &= np.isfinite(qpos[:, : dyn.skip_qpos]).all(axis=1)
     return ok
 
 
 def healthy_from_obs(dyn: BaseDynamics, obs: Any) -> Any:
-    """:func:`is_healthy` read from observations (numpy or torch, (..., obs_dim)), for steps
-    no simulator took (a dynamics model's predictions). Exact for HalfCheetah, Walker2d and
-    Ant; for Hopper the observation clips qvel to +-10, inside the +-100 health bound, so
-    only a velocity beyond 100 (which falls anyway) is missed."""
+    """Gymnasium v5's health rule read from observations (numpy or torch, (..., obs_dim):
+    qpos without its leading position(s), then qvel), also for steps no simulator took (a
+    dynamics model's predictions). From a real observation it is exact for HalfCheetah,
+    Walker2d and Ant; Hopper's observation clips qvel to +-10, inside the +-100 health
+    bound, so only a velocity beyond 100 (which falls anyway) is missed."""
     import torch
 
     if dyn.health == "none":
