@@ -18,6 +18,7 @@ config:
   eval_every: 1000
   eval_episodes: 10
   checkpoint_every: 1000
+  actor_rows: source     # target steps and model rollouts train the critics only (docs/RESULTS.md 'The field's shifts')
 seeds: 3
 variants:
   low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers)

@@ -137,6 +137,32 @@ def test_bc_mask_restricts_the_bc_loss_to_flagged_samples():
     assert float(m["bc_loss"]) == pytest.approx(float(expected), rel=1e-5)
 
 
+@pytest.mark.parametrize("bc_weight", [0.0, 2.5])
+def test_rows_outside_the_actor_mask_train_the_critics_only(bc_weight):
+    """Changing the unmasked rows changes the critics' step, never the actor's or alpha's
+    (the critic learns too slowly here to move, so the actor sees the same critic)."""
+    config = SACConfig(hidden_sizes=(64, 64), bc_weight=bc_weight, critic_lr=1e-30)
+    mask = (torch.arange(32) < 20).float()
+    base = random_batch(n=32)._replace(actor_mask=mask, bc_mask=mask)
+    other = random_batch(n=32, seed=1)
+    changed = base._replace(obs=torch.where(mask[:, None] > 0, base.obs, other.obs),
+                            action=torch.where(mask[:, None] > 0, base.action, other.action))
+    after = []
+    for batch in (base, changed):
+        torch.manual_seed(0)
+        agent = SAC(6, 2, config)
+        agent.update(batch)
+        after.append(params_of(agent))
+    actor_keys = [k for k in after[0] if k.startswith(("actor.", "log_alpha"))]
+    assert actor_keys and all(torch.equal(after[0][k], after[1][k]) for k in actor_keys)
+    # without the mask, the same change does move the actor
+    torch.manual_seed(0)
+    free = SAC(6, 2, config)
+    free.update(changed._replace(actor_mask=None))
+    moved = params_of(free)
+    assert not all(torch.equal(after[1][k], moved[k]) for k in actor_keys)
+
+
 def test_tanh_gaussian_log_prob_matches_torch_distributions():
     torch.manual_seed(0)
     actor = TanhGaussianActor(6, 2, (32,))

@@ -10,6 +10,9 @@ Pieces beyond textbook SAC, each off by default so plain SAC is recovered exactl
   compensation-driven exploration (SPEC §3): alpha(s, a) = alpha * (1 + theta |dr| / scale).
 - ``SACConfig.bc_weight`` with ``Batch.bc_mask``: a TD3+BC-style behaviour-cloning term for
   learning from a fixed dataset (SPEC §4).
+- ``Batch.actor_mask``: rows that train the critics only (the actor's and temperature's
+  losses average over the masked rows), so transitions with no behaviour anchor (target
+  steps, model rollouts) can inform Q without the actor chasing Q's errors on them.
 - :meth:`SAC.set_observation_stats`: observations standardised inside actor and critics with
   fixed statistics (TD3+BC does the same). Reacher's joint velocities spread ~50x wider than
   the fingertip-goal offset the reward depends on; unscaled, the offset barely moves the
@@ -100,6 +103,8 @@ class Batch(NamedTuple):
     bc_mask: Tensor | None = None  # (B,) 1.0 on fixed-dataset samples the BC term applies to
     alpha_scale: Tensor | None = None  # (B,) per-sample multiplier of alpha; None = plain SAC
     awbc_mask: Tensor | None = None  # (B,) 1.0 where advantage-weighted BC applies
+    actor_mask: Tensor | None = None  # (B,) 1.0 on the rows the actor and alpha losses use;
+    # None = every row (rows outside it train the critics only)
 
 
 def stack_batches(batches: Sequence[Batch]) -> Batch:
@@ -501,23 +506,26 @@ class SAC:
         q_pi = q_pi.min(1).values  # (K, B)
         bc_err = (mean_action - action).square().sum(-1)
         bc_loss = _masked_mean(bc_err, batch.bc_mask)
+        rows = batch.actor_mask
         if cfg.bc_weight > 0.0:
             # TD3+BC: Q is scaled to O(1) so bc_weight means the same whatever the reward scale
-            q_scale = q_pi.abs().mean(-1, keepdim=True).detach().clamp_min(1e-6)
+            q_scale = _masked_mean(q_pi.abs(), rows)[:, None].detach().clamp_min(1e-6)
             q_term = q_pi / q_scale
-            actor_loss = (alpha_s * log_prob - q_term).mean(-1) + cfg.bc_weight * bc_loss
+            actor_loss = (_masked_mean(alpha_s * log_prob - q_term, rows)
+                          + cfg.bc_weight * bc_loss)
             if cfg.awbc_beta > 0.0 and batch.awbc_mask is not None:
                 advantage = (q.detach().min(1).values - q_pi.detach()) / q_scale
                 actor_loss = actor_loss + cfg.bc_weight * advantage_weighted(
                     bc_err, advantage / cfg.awbc_beta, batch.awbc_mask)
         else:
-            actor_loss = (alpha_s * log_prob - q_pi).mean(-1)
+            actor_loss = _masked_mean(alpha_s * log_prob - q_pi, rows)
         self.actor_optim.minimize(actor_loss.sum(), cfg.grad_clip_norm, self.seeds)
         self.actor.weights_changed()
 
         # --- temperature: drive the policy entropy towards target_entropy
         log_prob = log_prob.detach()
-        alpha_loss = -(self.log_alpha[:, None] * (log_prob + self.target_entropy)).mean(-1)
+        alpha_loss = -_masked_mean(self.log_alpha[:, None] * (log_prob + self.target_entropy),
+                                   rows)
         if cfg.learn_alpha:
             self.alpha_optim.minimize(alpha_loss.sum())
 

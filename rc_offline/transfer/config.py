@@ -74,6 +74,11 @@ class TransferConfig:
                              "from source and target states join each batch, source "
                              "transitions keep their rewards) or both",
                              "classifier", choices=("classifier", "model", "both"))
+    actor_rows: str = spec("batch rows the actor and temperature losses use: all, or source "
+                           "(the source data's rows, where BC anchors the actor; target steps "
+                           "and model rollouts then train the critics only). HalfCheetah "
+                           "morph, 1k, seed 0, 2000 updates: docs/RESULTS.md 'The field's "
+                           "shifts'", "all", choices=("all", "source"))
     model_ensemble: int = spec("model mode: members of the dynamics-model ensemble", 5, min=2)
     model_horizon: int = spec("model mode: steps of each model rollout (MBPO/MOPO: 1-5)", 5,
                               min=1)
@@ -204,6 +209,9 @@ class TransferConfig:
                              "1k) or run task compensation alone with "
                              "--no-dynamics-compensation")
 
+        if self.actor_rows != "all" and self.algorithm != "single":
+            raise ValueError(f"field 'actor_rows': {self.actor_rows!r} is built for Algorithm "
+                             "1; use --algorithm single or --actor-rows all")
         if self.compensation != "classifier" and self.algorithm != "single":
             raise ValueError(f"field 'compensation': {self.compensation!r} is built for "
                              "Algorithm 1; use --algorithm single or --compensation classifier")

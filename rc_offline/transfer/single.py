@@ -535,6 +535,7 @@ class TransferRun:
 
     def _batch(self) -> tuple[Batch, dict[str, torch.Tensor]]:
         cfg, size = self.config, self.config.batch_size
+        n_src = 0
         if self.source is None:
             parts, stats = [self._target_batch(size)], {}
         else:
@@ -544,8 +545,9 @@ class TransferRun:
                        if rollouts is not None and rollouts.size else 0)
             n_model = min(n_model, size - n_tgt)
             parts, stats = [], {}
-            if size - n_tgt - n_model:
-                src, stats = self._source_batch(size - n_tgt - n_model)
+            n_src = size - n_tgt - n_model
+            if n_src:
+                src, stats = self._source_batch(n_src)
                 parts.append(src)
             if n_tgt:
                 parts.append(self._target_batch(n_tgt))
@@ -556,7 +558,18 @@ class TransferRun:
         if cfg.reward_scale != 1.0:
             cat["reward"] = cat["reward"] * cfg.reward_scale
         alpha_scale = self._alpha_scale(parts, size)
-        return Batch(alpha_scale=alpha_scale, **cat), stats
+        return Batch(alpha_scale=alpha_scale, actor_mask=self._actor_mask(n_src, size),
+                     **cat), stats
+
+    def _actor_mask(self, n_source: int, size: int) -> torch.Tensor | None:
+        """``actor_rows: source``: 1 on the first ``n_source`` rows (the source part), 0 on
+        target steps and model rollouts, which then train the critics only; None: every
+        row trains the actor."""
+        if self.config.actor_rows == "all" or n_source == size:
+            return None  # every row is a source row: the same update as without a mask
+        mask = torch.zeros(size, device=self.device)
+        mask[:n_source] = 1.0
+        return mask
 
     def _alpha_scale(self, parts: list[dict], size: int) -> torch.Tensor | None:
         """Compensation-driven exploration: alpha(s,a) = alpha (1 + theta |dr| / scale) on
