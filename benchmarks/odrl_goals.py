@@ -6,7 +6,8 @@ return beside it), of each variant that ran, the zero-shot score of the source p
 medium policy, deterministic, on the recipe's own evaluation set), the diagnostics, and each
 goal of "the field's shifts" as met, missed or not measured, with the numbers.
 
-    .venv/bin/python benchmarks/odrl_goals.py [--runs-dir runs]
+    .venv/bin/python benchmarks/odrl_goals.py [--runs-dir runs] [--figure PNG]
+    .venv/bin/python benchmarks/odrl_goals.py --compare runs/archive-actor-rows-all
 """
 
 from __future__ import annotations
@@ -27,15 +28,30 @@ SHIFTS = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper")
 OTHER = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper") for k in ("gravity-replay", "task",
                                                                         "both")]
 REACHER = ["dyn-obstacle", "dyn-friction", "dyn-stop", "dyn-broken"]
-LOW = ["low_r_algo", "low_r_model", "low_r_both", "low_r_no_dyn", "low_r_online", "target"]
+LOW = ["low_r_algo", "low_r_model", "low_r_both", "low_r_no_dyn", "low_r_online", "target",
+       "source"]
 HIGH = ["high_r_algo", "high_r_model", "high_r_model_low_bc", "high_r_both", "high_r_no_dyn",
         "high_r_online", "target_high_r", "target_100k"]
 COLUMNS = LOW + HIGH
 
 
 def finished(runs: Path, recipe: str, variant: str) -> list[dict]:
-    return [json.loads(p.read_text()) for p in sorted((runs / recipe / variant).glob(
+    summaries = [json.loads(p.read_text()) for p in sorted((runs / recipe / variant).glob(
         "seed*/summary.json"))]
+    return [rescored(recipe, s) for s in summaries]
+
+
+def rescored(recipe: str, summary: dict) -> dict:
+    """A run that ended without a 100-point return (a new task before its long-SAC
+    reference was stored) is scored against the reference stored since."""
+    score, ret = summary.get("final_score"), summary.get("final_return")
+    if isinstance(score, float) and not math.isnan(score) or not isinstance(ret, float):
+        return summary
+    from rc_offline.envs.evaluation import references
+
+    robot, task = summary["target_world"].split("/")
+    episodes = load_recipe(recipe).configs["low_r_algo"].eval_episodes
+    return {**summary, "final_score": references(robot, task, episodes).score(ret)}
 
 
 def stat(summaries: list[dict], key: str = "final_score") -> tuple[float, float, int]:
@@ -74,6 +90,47 @@ def best(scores: dict[str, tuple[float, float, int]], budget: str) -> tuple[str,
     return max(ran, key=lambda x: x[1]) if ran else ("—", math.nan)
 
 
+def swing(runs: Path, recipe: str, variant: str) -> float:
+    """How far a seed's score moves between its last three evaluations (max - min, mean
+    over seeds): the noise a final score carries."""
+    import pandas as pd
+
+    spans = []
+    for path in sorted((runs / recipe / variant).glob("seed*/metrics.csv")):
+        if (path.parent / "summary.json").exists():
+            scores = pd.read_csv(path)["eval_score"].dropna().to_numpy()[-3:]
+            spans.append(scores.max() - scores.min())
+    return float(np.mean(spans)) if spans else math.nan
+
+
+def evaluations(runs: Path, recipe: str, variant: str) -> np.ndarray:
+    """(seeds, evaluations) scores of a variant's finished seeds after update 0."""
+    import pandas as pd
+
+    rows = [pd.read_csv(p)["eval_score"].dropna().to_numpy()[1:]
+            for p in sorted((runs / recipe / variant).glob("seed*/metrics.csv"))
+            if (p.parent / "summary.json").exists()]
+    n = min((len(r) for r in rows), default=0)
+    return np.array([r[:n] for r in rows]) if n else np.zeros((0, 0))
+
+
+def compare(runs: Path, other: Path) -> None:
+    """Variants finished in both run directories: final score, mean over every evaluation
+    after update 0 (less noisy than the last one) and the evaluations below half the
+    zero-shot score (a collapse), each as this | other."""
+    print(f"| recipe/variant | final ({runs} \\| {other}) | all evaluations | collapses |")
+    print("|---|---:|---:|---:|")
+    for recipe in SHIFTS + OTHER:
+        for variant in COLUMNS:
+            a, b = evaluations(runs, recipe, variant), evaluations(other, recipe, variant)
+            if not a.size or not b.size:
+                continue
+            half = zero_shot(recipe) / 2
+            print(f"| {recipe}/{variant} | {a[:, -1].mean():.1f} \\| {b[:, -1].mean():.1f} | "
+                  f"{a.mean():.1f} \\| {b.mean():.1f} | {(a < half).sum()}/{a.size} \\| "
+                  f"{(b < half).sum()}/{b.size} |")
+
+
 def diagnostics(summaries: list[dict]) -> str:
     dyn = [s["dynamics_diagnostics"] for s in summaries if s.get("dynamics_diagnostics")]
     mod = [s["model_diagnostics"] for s in summaries if s.get("model_diagnostics")]
@@ -95,8 +152,14 @@ def main() -> None:
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument("--figure", type=Path, default=None,
                         help="write the budget curves of the gravity recipes here (PNG)")
+    parser.add_argument("--compare", type=Path, default=None,
+                        help="another runs directory (e.g. runs made with other settings): "
+                        "print the variants finished in both side by side, and stop")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.compare is not None:
+        compare(args.runs_dir, args.compare)
+        return
     goals: dict[str, list[str]] = {k: [] for k in ("g1", "g2", "g3", "g5", "g6")}
     diag_lines = []
     rows: dict[str, list[str]] = {"low": [], "high": []}
@@ -112,7 +175,8 @@ def main() -> None:
                                  + " | ".join(cell(runs[v]) for v in cols) + " |")
         for v, s in runs.items():
             d = diagnostics(s)
-            if d:
+            if s:
+                d = "; ".join(filter(None, [d, f"swing {swing(args.runs_dir, recipe, v):.1f}"]))
                 diag_lines.append(f"- {recipe}/{v}: {d}")
         name_hi, hi = best(scores, "high_r")
         name_lo, lo = best(scores, "low_r")

@@ -83,6 +83,44 @@ def test_model_mode_runs_end_to_end_on_halfcheetah(tmp_path, cheetah_source):
     assert batch.obs.shape == (32, 17)
 
 
+def test_actor_rows_source_keeps_target_steps_and_rollouts_out_of_the_actor(tmp_path,
+                                                                          small_dataset):
+    config = TransferConfig(source=[str(small_dataset)], robot="arm1-obstacle", task="euclid",
+                            compensation="both", actor_rows="source", target_fraction=0.25,
+                            **MODEL)
+    run = TransferRun(config, 0, _rundir(tmp_path), progress=False)
+    assert run._batch()[0].actor_mask is None  # before any target step: source rows only
+    for _ in range(30):
+        run.step()
+    assert run.target_buffer.size and run.model_rollouts.size
+    batch, _ = run._batch()
+    n_tgt, n_model = 8, 8  # 0.25 of 32 each; the source rows come first
+    assert torch.equal(batch.actor_mask, (torch.arange(32) < 32 - n_tgt - n_model).float())
+    # the default trains the actor on every row
+    config.actor_rows = "all"
+    assert run._batch()[0].actor_mask is None
+
+
+def test_actor_rows_source_leaves_target_only_sac_plain(tmp_path):
+    """A recipe's ``actor_rows: source`` reaches its target-only baseline too, which has no
+    source rows: every row must still train its actor."""
+    config = TransferConfig(baseline="target", robot="arm1", task="euclid", actor_rows="source",
+                            **MODEL)
+    run = TransferRun(config, 0, _rundir(tmp_path), progress=False)
+    for _ in range(10):
+        run.step()
+    assert run._batch()[0].actor_mask is None
+    before = {k: v.clone() for k, v in run.agent.state_dict().items() if k.startswith("actor.")}
+    run.step()
+    after = run.agent.state_dict()
+    assert any(not torch.equal(v, after[k]) for k, v in before.items())
+
+
+def test_actor_rows_source_is_refused_for_algorithms_2_and_3():
+    with pytest.raises(ValueError, match="actor_rows"):
+        TransferConfig(algorithm="cotrain", actor_rows="source").validate()
+
+
 def test_rollouts_never_leave_the_observation_bounds_silently(tmp_path, small_dataset):
     config = TransferConfig(source=[str(small_dataset)], robot="arm1-obstacle", task="euclid",
                             compensation="model", **MODEL)

@@ -565,8 +565,8 @@ class TransferRun:
         """``actor_rows: source``: 1 on the first ``n_source`` rows (the source part), 0 on
         target steps and model rollouts, which then train the critics only; None: every
         row trains the actor."""
-        if self.config.actor_rows == "all" or n_source == size:
-            return None  # every row is a source row: the same update as without a mask
+        if self.config.actor_rows == "all" or self.source is None or n_source == size:
+            return None  # no source (target-only SAC) or only source rows: every row trains
         mask = torch.zeros(size, device=self.device)
         mask[:n_source] = 1.0
         return mask
