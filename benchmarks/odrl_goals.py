@@ -99,7 +99,8 @@ def swing(runs: Path, recipe: str, variant: str) -> float:
     for path in sorted((runs / recipe / variant).glob("seed*/metrics.csv")):
         if (path.parent / "summary.json").exists():
             scores = pd.read_csv(path)["eval_score"].dropna().to_numpy()[-3:]
-            spans.append(scores.max() - scores.min())
+            if len(scores):  # none where the world had no 100-point return at the time
+                spans.append(scores.max() - scores.min())
     return float(np.mean(spans)) if spans else math.nan
 
 

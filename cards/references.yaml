@@ -44,3 +44,23 @@ arm1-obstacle/manhattan:
   return: -3.8507
   robot_fingerprint: e623f9cb3917d461
   task_fingerprint: 7602bce30a92da9a
+halfcheetah-v5/halfcheetah-backward:
+  at_updates: 50000
+  command: rc-offline transfer --baseline target --robot halfcheetah-v5 --task halfcheetah-backward --budget 50k --updates 50000 --eval-every 5000 --eval-episodes 10 --checkpoint-every 5000 --seed 0
+  date: '2026-12-17'
+  episodes: 10
+  final_return: 4234.7064
+  machine: 'D: 2-vCPU AMD EPYC (AVX2), 1 torch thread, other runs sharing the cores'
+  return: 4234.7064
+  robot_fingerprint: b1257387259e9b77
+  task_fingerprint: 1af741e2a96544ae
+hopper-v5/hopper-target-speed:
+  at_updates: 30000
+  command: rc-offline transfer --baseline target --robot hopper-v5 --task hopper-target-speed --budget 50k --updates 50000 --eval-every 5000 --eval-episodes 10 --checkpoint-every 5000 --seed 0
+  date: '2026-12-17'
+  episodes: 10
+  final_return: 95.695
+  machine: 'D: 2-vCPU AMD EPYC (AVX2), 1 torch thread, other runs sharing the cores'
+  return: 97.5001
+  robot_fingerprint: 37e5c2f37d03995f
+  task_fingerprint: ff31de73d2efb15a

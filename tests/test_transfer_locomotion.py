@@ -60,6 +60,27 @@ def test_halfcheetah_transfer_with_both_gaps_runs_end_to_end(tmp_path, cheetah_s
     assert agent.act(np.zeros(17), deterministic=True).shape == (6,)
 
 
+@pytest.mark.parametrize("task, cloned", [("halfcheetah-backward", False),
+                                           ("halfcheetah-forward", True)])
+def test_source_actions_are_cloned_only_for_the_task_they_were_taken_for(tmp_path,
+                                                                         cheetah_source,
+                                                                         task, cloned):
+    """Running backward from data of running forward: no source action fits the target task,
+    so the source rows get advantage-weighted BC (off at awbc_beta 0), not BC; under a
+    dynamics gap alone the recorded actions are the task's and BC stays."""
+    from rc_offline.transfer.rundir import RunDirectory
+
+    config = TransferConfig(source=[str(cheetah_source)], robot="halfcheetah-gravity-0.5",
+                            task=task, awbc_beta=0.05, **TINY)
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "r"), progress=False)
+    assert run.source_actions_for_other_task == (not cloned)
+    assert run.agent.config.awbc_beta == (0.0 if cloned else 0.05)
+    batch, _ = run._source_batch(64)
+    ones = torch.ones(64)
+    assert torch.equal(batch["bc_mask"], ones if cloned else torch.zeros(64))
+    assert torch.equal(batch["awbc_mask"], torch.zeros(64) if cloned else ones)
+
+
 def test_a_locomotion_policy_video_tracks_the_robot(tmp_path):
     """Real headless rendering (EGL): the first evaluation episode, 300 steps of it."""
     from rc_offline.agents.sac import SAC

@@ -258,9 +258,19 @@ class TransferRun:
         if self.source is None or (relabels and cfg.relabel_mode == "goal"
                                    and cfg.relabel_fraction >= 1.0 and cfg.awbc_beta == 0.0):
             bc_weight = 0.0
-        awbc = relabels and cfg.relabel_mode == "goal"
+        awbc = (relabels and cfg.relabel_mode == "goal") or self.source_actions_for_other_task
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
+
+    @property
+    def source_actions_for_other_task(self) -> bool:
+        """A task gap on a world without goals (a cheetah running backward from data of it
+        running forward): no relabelling makes a recorded action fit the target task, so
+        the source rows get advantage-weighted BC (``awbc_beta``; none at 0), not BC, which
+        would clone the source task. HalfCheetah, forward -> backward, seed 0, 2000
+        updates: return -4345 with BC, -65 without (docs/RESULTS.md)."""
+        return (self.source is not None and self.comp.task
+                and not relabels_goals(self.task))
 
     def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Mean and std of the source observations the learner trains on (goals relabelled
@@ -491,7 +501,7 @@ class TransferRun:
         # behaviour terms only on the fixed dataset (online rollouts are the policy's own
         # exploratory actions), BC where the recorded action was taken for the goal seen
         fixed = (idx < src.fixed_size).float()
-        bc_mask = fixed.clone()
+        bc_mask = torch.zeros_like(fixed) if self.source_actions_for_other_task else fixed.clone()
         if self.comp.task:
             if self.relabels:
                 k = round(n * self.config.relabel_fraction)  # the first k samples
