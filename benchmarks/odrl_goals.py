@@ -176,8 +176,10 @@ def main() -> None:
                                  + " | ".join(cell(runs[v]) for v in cols) + " |")
         for v, s in runs.items():
             d = diagnostics(s)
-            if s:
-                d = "; ".join(filter(None, [d, f"swing {swing(args.runs_dir, recipe, v):.1f}"]))
+            spread = swing(args.runs_dir, recipe, v) if s else math.nan
+            if not math.isnan(spread):
+                d = "; ".join(filter(None, [d, f"swing {spread:.1f}"]))
+            if d:
                 diag_lines.append(f"- {recipe}/{v}: {d}")
         name_hi, hi = best(scores, "high_r")
         name_lo, lo = best(scores, "low_r")

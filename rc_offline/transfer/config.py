@@ -76,9 +76,10 @@ class TransferConfig:
                              "classifier", choices=("classifier", "model", "both"))
     actor_rows: str = spec("batch rows the actor and temperature losses use: all, or source "
                            "(the source data's rows, where BC anchors the actor; target steps "
-                           "and model rollouts then train the critics only). HalfCheetah "
-                           "morph, 1k, seed 0, 2000 updates: docs/RESULTS.md 'The field's "
-                           "shifts'", "all", choices=("all", "source"))
+                           "and model rollouts then train the critics only). ODRL recipes, "
+                           "3 seeds: HalfCheetah collapsed 93 -> 55 of 180 evaluations "
+                           "(docs/RESULTS.md 'The field's shifts')", "all",
+                           choices=("all", "source"))
     model_ensemble: int = spec("model mode: members of the dynamics-model ensemble", 5, min=2)
     model_horizon: int = spec("model mode: steps of each model rollout (MBPO/MOPO: 1-5)", 5,
                               min=1)

@@ -267,8 +267,8 @@ class TransferRun:
         """A task gap on a world without goals (a cheetah running backward from data of it
         running forward): no relabelling makes a recorded action fit the target task, so
         the source rows get advantage-weighted BC (``awbc_beta``; none at 0), not BC, which
-        would clone the source task. HalfCheetah, forward -> backward, seed 0, 2000
-        updates: return -4345 with BC, -65 without (docs/RESULTS.md)."""
+        would clone the source task. HalfCheetah, forward -> backward, 3 seeds, 1k target
+        steps: return -4654 with BC, -15.9 without (docs/RESULTS.md)."""
         return (self.source is not None and self.comp.task
                 and not relabels_goals(self.task))
 
