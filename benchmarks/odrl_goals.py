@@ -47,11 +47,17 @@ def rescored(recipe: str, summary: dict) -> dict:
     score, ret = summary.get("final_score"), summary.get("final_return")
     if isinstance(score, float) and not math.isnan(score) or not isinstance(ret, float):
         return summary
+    robot, task = summary["target_world"].split("/")
+    return {**summary, "final_score": world_references(recipe, robot, task).score(ret)}
+
+
+@functools.cache
+def world_references(recipe: str, robot: str, task: str):
+    """A world's references on the recipe's evaluation set, measured once per process
+    (they step the random and zero-action policies)."""
     from rc_offline.envs.evaluation import references
 
-    robot, task = summary["target_world"].split("/")
-    episodes = load_recipe(recipe).configs["low_r_algo"].eval_episodes
-    return {**summary, "final_score": references(robot, task, episodes).score(ret)}
+    return references(robot, task, load_recipe(recipe).configs["low_r_algo"].eval_episodes)
 
 
 def stat(summaries: list[dict], key: str = "final_score") -> tuple[float, float, int]:
@@ -70,17 +76,22 @@ def cell(summaries: list[dict]) -> str:
 
 
 @functools.cache
-def zero_shot(recipe: str) -> float:
-    """The source policy, deterministic, on the recipe's evaluation set (its episodes)."""
-    from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+def zero_shot_return(recipe: str) -> float:
+    """The source policy's mean return, deterministic, on the recipe's evaluation set."""
+    from rc_offline.envs.evaluation import ActorPolicy, evaluate
     from rc_offline.transfer.single import load_policy
 
     loaded = load_recipe(recipe)
     config = loaded.configs["low_r_algo"]
-    run = loaded.recipe.sources[0].run_policy
-    agent = load_policy(Path(run))
-    result = evaluate(ActorPolicy(agent.act), config.robot, config.task, config.eval_episodes)
-    return references(config.robot, config.task, config.eval_episodes).score(result.mean_return)
+    agent = load_policy(Path(loaded.recipe.sources[0].run_policy))
+    return evaluate(ActorPolicy(agent.act), config.robot, config.task,
+                    config.eval_episodes).mean_return
+
+
+def zero_shot(recipe: str) -> float:
+    """:func:`zero_shot_return` as a score."""
+    config = load_recipe(recipe).configs["low_r_algo"]
+    return world_references(recipe, config.robot, config.task).score(zero_shot_return(recipe))
 
 
 def best(scores: dict[str, tuple[float, float, int]], budget: str) -> tuple[str, float]:
@@ -93,15 +104,8 @@ def best(scores: dict[str, tuple[float, float, int]], budget: str) -> tuple[str,
 def swing(runs: Path, recipe: str, variant: str) -> float:
     """How far a seed's score moves between its last three evaluations (max - min, mean
     over seeds): the noise a final score carries."""
-    import pandas as pd
-
-    spans = []
-    for path in sorted((runs / recipe / variant).glob("seed*/metrics.csv")):
-        if (path.parent / "summary.json").exists():
-            scores = pd.read_csv(path)["eval_score"].dropna().to_numpy()[-3:]
-            if len(scores):  # none where the world had no 100-point return at the time
-                spans.append(scores.max() - scores.min())
-    return float(np.mean(spans)) if spans else math.nan
+    last = evaluations(runs, recipe, variant)[:, -3:]
+    return float((last.max(1) - last.min(1)).mean()) if last.size else math.nan
 
 
 def evaluations(runs: Path, recipe: str, variant: str) -> np.ndarray:
@@ -121,6 +125,7 @@ def compare(runs: Path, other: Path) -> None:
     zero-shot score (a collapse), each as this | other."""
     print(f"| recipe/variant | final ({runs} \\| {other}) | all evaluations | collapses |")
     print("|---|---:|---:|---:|")
+    collapses: dict[str, list[int]] = {}  # per robot: this's collapses, evaluations, other's
     for recipe in SHIFTS + OTHER:
         for variant in COLUMNS:
             a, b = evaluations(runs, recipe, variant), evaluations(other, recipe, variant)
@@ -130,6 +135,12 @@ def compare(runs: Path, other: Path) -> None:
             print(f"| {recipe}/{variant} | {a[:, -1].mean():.1f} \\| {b[:, -1].mean():.1f} | "
                   f"{a.mean():.1f} \\| {b.mean():.1f} | {(a < half).sum()}/{a.size} \\| "
                   f"{(b < half).sum()}/{b.size} |")
+            robot = recipe.split("-")[1]
+            totals = collapses.setdefault(robot, [0, 0, 0, 0])
+            for i, n in enumerate(((a < half).sum(), a.size, (b < half).sum(), b.size)):
+                totals[i] += int(n)
+    for robot, (na, sa, nb, sb) in collapses.items():
+        print(f"{robot}: collapses {na}/{sa} | {nb}/{sb}")
 
 
 def diagnostics(summaries: list[dict]) -> str:
@@ -142,7 +153,7 @@ def diagnostics(summaries: list[dict]) -> str:
         parts.append(f"rank {m('rank_correlation'):.2f}, feasible {m('feasible_fraction'):.2f}, "
                      f"called feasible {m('called_feasible_fraction'):.2f}")
     if mod:
-        keys = [k for k in mod[0] if k.startswith("model_error_") and "source" not in k]
+        keys = [k for k in mod[0] if k.startswith("model_error_")]
         errors = ", ".join(f"{k[6:]} {np.mean([d[k] for d in mod]):.2f}" for k in keys)
         parts.append(f"model {errors}, cut {np.mean([d['model_cut_fraction'] for d in mod]):.3f}")
     return "; ".join(parts)
@@ -172,7 +183,7 @@ def main() -> None:
         shot = zero_shot(recipe)
         for key, cols in (("low", LOW), ("high", HIGH)):
             if any(runs[v] for v in cols):
-                rows[key].append(f"| {recipe} | {shot:.1f} | "
+                rows[key].append(f"| {recipe} | {shot:.1f} ({zero_shot_return(recipe):.0f}) | "
                                  + " | ".join(cell(runs[v]) for v in cols) + " |")
         for v, s in runs.items():
             d = diagnostics(s)

@@ -187,6 +187,13 @@ class TransferRun:
         if self.source is not None:
             check_same_layout(self.source, self.layout, self.robot)
         self.comp = active_compensation(config, self.source)
+        # a task gap on a world without goals (a cheetah running backward from data of it
+        # running forward): no relabelling makes a recorded action fit the target task, so
+        # the source rows get advantage-weighted BC (awbc_beta; none at 0), not BC, which
+        # would clone the source task. HalfCheetah forward -> backward, 3 seeds, 1k target
+        # steps: return -4654 with BC, -16 without (docs/RESULTS.md)
+        self.source_actions_for_other_task = (self.source is not None and self.comp.task
+                                              and not relabels_goals(self.task))
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer(max(budget, 1), self.layout, self.device)
@@ -261,16 +268,6 @@ class TransferRun:
         awbc = (relabels and cfg.relabel_mode == "goal") or self.source_actions_for_other_task
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
-
-    @property
-    def source_actions_for_other_task(self) -> bool:
-        """A task gap on a world without goals (a cheetah running backward from data of it
-        running forward): no relabelling makes a recorded action fit the target task, so
-        the source rows get advantage-weighted BC (``awbc_beta``; none at 0), not BC, which
-        would clone the source task. HalfCheetah, forward -> backward, 3 seeds, 1k target
-        steps: return -4654 with BC, -15.9 without (docs/RESULTS.md)."""
-        return (self.source is not None and self.comp.task
-                and not relabels_goals(self.task))
 
     def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Mean and std of the source observations the learner trains on (goals relabelled
