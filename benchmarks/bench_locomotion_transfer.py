@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rc_offline.data.lerobot_io import write_dataset  # noqa: E402
 from rc_offline.envs.rollout import rollout_transitions  # noqa: E402
 from rc_offline.transfer.config import DEFAULT_SOURCE, TransferConfig  # noqa: E402
-from rc_offline.transfer.single import run_transfer  # noqa: E402
+from rc_offline.transfer.loop import run_transfer  # noqa: E402
 from rc_offline.transfer.sources import ensure_default_source  # noqa: E402
 
 

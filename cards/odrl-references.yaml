@@ -17,3 +17,5 @@ worlds:
   hopper-friction-0.5: {task: hopper-forward, odrl: hopper-friction-0.5, min: -26.3360015397715, max: 3234.3}
   hopper-kinematic-medium: {task: hopper-forward, odrl: hopper-kinematic-legjnt-medium, min: -26.3360015397715, max: 3234.3}
   hopper-morph-medium: {task: hopper-forward, odrl: hopper-morph-torso-medium, min: -26.3360015397715, max: 3234.3}
+  walker2d-v5: {task: walker2d-forward, odrl: walker2d-kinematic-footjnt-medium (shared), min: 10.079455055289959, max: 4592.3}
+  ant-v5: {task: ant-forward, odrl: ant-kinematic-anklejnt-medium (shared), min: -325.6, max: 5139.832}

@@ -12,8 +12,8 @@ from rc_offline.compensation.classifiers import ClassifierConfig, DomainClassifi
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.cotrain import CoTrainedDynamics, CoTrainRun, mix_compensation
+from rc_offline.transfer.loop import METRIC_COLUMNS, run_transfer
 from rc_offline.transfer.rundir import RunDirectory
-from rc_offline.transfer.single import METRIC_COLUMNS, run_transfer
 
 torch.set_num_threads(1)
 
@@ -75,7 +75,7 @@ def test_pi_target_starts_as_pi_source_and_mixes_every_r_co(datasets, tmp_path):
         flags.append(run.classifiers.mixing)
     assert flags == [True, False] * 3  # default r_co = 2
     assert run._source_learner_batch()[0].alpha_scale is None  # theta = 0: plain SAC
-    assert run._batch()[0].alpha_scale is None
+    assert run.single._batch()[0].alpha_scale is None
     s, t = run.source_agent.state_dict(), run.agent.state_dict()
     assert not torch.equal(s["actor.head.weight"], t["actor.head.weight"])  # both learn
 
@@ -109,7 +109,7 @@ def test_cotrain_checkpoint_restores_both_learners(datasets, tmp_path):
     a = new_run(cfg, tmp_path, "a")
     for _ in range(12):
         a.step()
-    a.explorer.observe(-3.0)
+    a.single.explorer.observe(-3.0)
     a.save_checkpoint()
     b = CoTrainRun(cfg, 0, RunDirectory(a.rundir.path), progress=False)
     b.restore()
@@ -117,8 +117,24 @@ def test_cotrain_checkpoint_restores_both_learners(datasets, tmp_path):
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     fa, fb = a.classifiers.state_dict(), b.classifiers.state_dict()
     assert any(k.startswith("reverse.") for k in fa) and all(torch.equal(fa[k], fb[k]) for k in fa)
-    assert b.explorer.state_dict() == pytest.approx(a.explorer.state_dict())
+    assert b.single.explorer.state_dict() == pytest.approx(a.single.explorer.state_dict())
     assert 0 < b.target.used == a.target.used == b.target_buffer.size
+
+
+def test_cotrain_is_algorithm_1_composed_with_a_source_learner(datasets, tmp_path):
+    """pi_target's part is an Algorithm-1 run built with R1's dataset as its source and R2's
+    own data in its target buffer from the start; Algorithm 2 adds the source learner and
+    the reverse classifiers, and steps the part's update inside its own."""
+    from rc_offline.transfer.single import TransferRun
+
+    run = new_run(config(datasets), tmp_path)
+    one = run.single
+    assert isinstance(one, TransferRun) and not isinstance(run, TransferRun)
+    assert one.source is run.source and one.source.robot != run.robot  # R1's dataset only
+    assert run.n_prior == one.target_buffer.size > 0  # R2's data, before any budgeted step
+    assert isinstance(one.classifiers, CoTrainedDynamics) and run.classifiers is one.classifiers
+    run.step()
+    assert run.updates == one.updates == 1 and run.target.used == one.target.used
 
 
 def test_cotrain_refuses_a_second_dataset_from_another_world(datasets, tmp_path):
@@ -134,7 +150,7 @@ def interrupted_then_resumed(cfg, tmp_path, stop_at: int):
     then resumed from its checkpoint with ``resume_transfer``."""
     import pandas as pd
 
-    from rc_offline.transfer.single import resume_transfer, run_class
+    from rc_offline.transfer.loop import resume_transfer, run_class
 
     _, straight = run_transfer(cfg, 0, tmp_path / "straight", progress=False)
     cls = run_class(cfg.algorithm)

@@ -284,7 +284,7 @@ def test_a_replay_source_is_exported_from_its_training_run(tmp_path):
     from rc_offline.experiments.jobs import collect_dataset
     from rc_offline.experiments.recipes import DatasetSpec
     from rc_offline.transfer.config import TransferConfig
-    from rc_offline.transfer.single import run_transfer
+    from rc_offline.transfer.loop import run_transfer
 
     config = TransferConfig(robot="hopper-v5", task="hopper-forward", baseline="target",
                             budget=60, updates=60, batch_size=32, eval_every=60,

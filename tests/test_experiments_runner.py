@@ -121,9 +121,9 @@ def test_transfer_argv_round_trips():
 
 
 def test_missing_algorithm_module_is_one_line(tmp_path, monkeypatch):
-    from rc_offline.transfer import single
+    from rc_offline.transfer import loop
 
-    monkeypatch.setitem(single.ALGORITHMS, "cotrain", "rc_offline.transfer.not_here:Run")
+    monkeypatch.setitem(loop.ALGORITHMS, "cotrain", "rc_offline.transfer.not_here:Run")
     loaded = tiny(tmp_path, variants={"tiny_low_r_algo": {"algorithm": "cotrain",
                                                            "baseline": "target"}})
     monkeypatch.setattr(runner, "_launch", lambda group: pytest.fail("must not start"))

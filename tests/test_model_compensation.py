@@ -22,7 +22,8 @@ from rc_offline.cli import main
 from rc_offline.compensation.model import DynamicsModel, DynamicsModelConfig, prediction_errors
 from rc_offline.envs.family import terminated
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.single import TransferRun, run_transfer
+from rc_offline.transfer.loop import run_transfer
+from rc_offline.transfer.single import TransferRun
 
 torch.set_num_threads(1)
 

@@ -10,10 +10,10 @@ import torch
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.budget import BudgetExceeded
 from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.loop import METRIC_COLUMNS, run_transfer
 from rc_offline.transfer.multi import MultiTransferRun, neighbour_counts
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import lockstep
-from rc_offline.transfer.single import METRIC_COLUMNS, run_transfer
 
 torch.set_num_threads(1)
 
@@ -61,7 +61,7 @@ def test_grid_and_shared_compensation(datasets, tmp_path):
                if t.kind == "dynamics")
     task_12, task_21 = run.transfers[("M11", "M12")], run.transfers[("M22", "M21")]
     assert task_12.compensation is task_21.compensation is run.task_comp
-    assert run.classifiers is None  # no second, unshared classifier
+    assert not hasattr(run, "classifiers")  # no second, unshared classifier
     # Δr(R2 -> R1) = -Δr(R1 -> R2) on the same transitions
     g = torch.Generator().manual_seed(0)
     obs, act, nxt = torch.randn(16, 10, generator=g), torch.randn(16, 2, generator=g), \
@@ -152,6 +152,14 @@ def test_multi_checkpoint_and_budget_guard(datasets, tmp_path):
     with pytest.raises(BudgetExceeded):
         world.step(torch.zeros(2).numpy())
     assert b.worlds["M21"].target.remaining == BUDGET - a.worlds["M21"].target.used
+
+
+def test_multi_summary_reports_the_primary_worlds_exploration(datasets, tmp_path):
+    _, summary = run_transfer(config(datasets, updates=30, explore_theta=0.5), 0,
+                              tmp_path / "run", progress=False, video=False)
+    primary = summary["targets"][summary["primary_target"]]
+    assert summary["exploration"] == primary["exploration"]
+    assert summary["exploration"]["last_return"] == pytest.approx(summary["final_return"])
 
 
 def test_multi_refuses_bad_grids(datasets, tmp_path):

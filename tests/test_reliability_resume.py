@@ -40,12 +40,12 @@ _CHILD = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, {tests!r})
     import conftest  # offline env, one torch thread
-    from rc_offline.transfer import single
+    from rc_offline.transfer import loop, single
     from rc_offline.cli import main
 
     mode = {mode!r}
     real_step, real_save, real_log = (single.TransferRun.step_requests,
-                                      single.TransferRun.save_checkpoint, single.TransferRun._log)
+                                      single.TransferRun.save_checkpoint, loop.RunLoop._log)
 
     def step(self):
         if self.updates >= 40:
@@ -66,7 +66,7 @@ _CHILD = textwrap.dedent("""
         return out
 
     single.TransferRun.step_requests, single.TransferRun.save_checkpoint = step, save
-    single.TransferRun._log = log
+    loop.RunLoop._log = log
     sys.exit(main(["transfer", "--source", {source!r}, "--seed", "0", "--out", {out!r},
                    *{flags!r}]))
 """)

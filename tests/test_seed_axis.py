@@ -19,12 +19,8 @@ from rc_offline.agents.sac import SAC, SACConfig, stack_batches
 from rc_offline.cli import main
 from rc_offline.experiments import runner
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.single import (
-    TransferRun,
-    resume_transfers,
-    run_transfer,
-    run_transfer_seeds,
-)
+from rc_offline.transfer.loop import resume_transfers, run_transfer, run_transfer_seeds
+from rc_offline.transfer.single import TransferRun
 
 torch.set_num_threads(1)
 

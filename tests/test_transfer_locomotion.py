@@ -17,7 +17,8 @@ from rc_offline.envs.evaluation import references
 from rc_offline.envs.family import target_reward
 from rc_offline.envs.layout import layout_of
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.single import TransferRun, load_policy, run_transfer
+from rc_offline.transfer.loop import run_transfer
+from rc_offline.transfer.single import TransferRun, load_policy
 
 torch.set_num_threads(1)
 

@@ -11,7 +11,8 @@ import torch
 
 from rc_offline.cli import main
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.single import TransferRun, load_policy, run_transfer
+from rc_offline.transfer.loop import run_transfer
+from rc_offline.transfer.single import TransferRun, load_policy
 
 TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2,
             checkpoint_every=30, start_updates=10, classifier_warmup=10)

@@ -160,7 +160,7 @@ def check_algorithms(jobs: list[Job]) -> None:
     """Fail before anything starts if a run's algorithm module is not in this checkout."""
     import importlib.util
 
-    from rc_offline.transfer.single import ALGORITHMS
+    from rc_offline.transfer.loop import ALGORITHMS
 
     for algorithm in sorted({j.spec.config.algorithm for j in jobs}):
         module = ALGORITHMS[algorithm].split(":")[0]

@@ -105,7 +105,7 @@ def run_outs(config, seeds: list[int] | None, seed: int, out: Path | None) -> li
 
 def cmd_transfer(args: argparse.Namespace) -> int:
     from rc_offline.errors import as_write_error, release_frames
-    from rc_offline.transfer.single import resume_transfers, run_transfer_seeds
+    from rc_offline.transfer.loop import resume_transfers, run_transfer_seeds
 
     partial = None
     try:

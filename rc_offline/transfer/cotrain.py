@@ -32,7 +32,9 @@ import dataclasses
 import torch
 
 from rc_offline.agents.sac import Batch, SACConfig
+from rc_offline.cards import load_robot, load_task
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+from rc_offline.envs.layout import layout_of
 from rc_offline.envs.tasks import (
     relabel_transitions,
     sample_goals_torch,
@@ -41,11 +43,15 @@ from rc_offline.envs.tasks import (
 from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
+from rc_offline.transfer.loop import Run, resolve_device
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import SeedSlot, StepRequests
 from rc_offline.transfer.single import (
     TargetBuffer,
     TransferRun,
+    dynamics_weight,
+    make_classifiers,
+    refuse_non_reacher,
 )
 from rc_offline.transfer.sources import SourceData, load_sources
 
@@ -151,17 +157,16 @@ class CoTrainedDynamics:
                 {k[n:]: v for k, v in state.items() if k.startswith(name + ".")})
 
 
-class CoTrainRun(TransferRun):
-    """State and loop of one Algorithm-2 run; ``run()`` returns the summary dict."""
+class CoTrainRun(Run):
+    """One Algorithm-2 run: Algorithm 1's run for pi_target (``self.single``, with R1's
+    dataset as its source and R2's own data in its target buffer) composed with pi_source,
+    its batches of target transitions compensated towards the source world, and the
+    two-direction classifiers."""
 
     extra_metric_columns = ("source_eval_return", "source_eval_score", "source_eval_success",
                      "source_theta", "mixed", "delta_r_dynamics_reverse",
                      "delta_r_task_reverse", "classifier_loss_reverse", "source_critic_loss",
                      "source_actor_loss", "source_alpha", "source_q_mean")
-
-    def _load_source(self) -> SourceData:
-        """Only the first dataset is Algorithm 1's source; the second is loaded apart."""
-        return load_one_source(self.config, self.config.source[0], self.device)
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True, seeds: SeedSlot | None = None):
@@ -176,40 +181,62 @@ class CoTrainRun(TransferRun):
         if not 0.0 <= self.beta <= 1.0 or self.r_co < 1:
             raise RcOfflineError(f"cotrain: need 0 <= beta <= 1 and r_co >= 1, got beta "
                                  f"{self.beta}, r_co {self.r_co}")
-        # Algorithm 1's set-up with R1's dataset as the source: target world, budget, buffer,
-        # pi_target, theta_st classifiers, reward model, schedule, references
-        super().__init__(config, seed, rundir, progress, seeds)
-        self.prior = self._load_prior()
-        n_prior = 0 if self.prior is None else len(self.prior)
-        if n_prior:  # R2's own data joins its budgeted transitions (it is not budgeted)
-            self.target_buffer = TargetBuffer(n_prior + self.target.target_budget, self.layout,
-                                              self.device)
-            p = self.prior
-            self.target_buffer.load({f"target_buffer.{k}": getattr(p, k)[:n_prior] for k in
-                                     ("obs", "action", "reward", "next_obs", "done")})
-        self.n_prior = n_prior
+        device = resolve_device(config.device)
+        robot, task = load_robot(config.robot), load_task(config.task)
+        refuse_non_reacher(config, layout_of(robot, task), robot)
+        prior = self._load_prior(config, robot, task, device)
+        # pi_target: Algorithm 1 with R1's dataset as the source (target world, budget,
+        # buffer, theta_st classifiers, reward model, schedule, references)
+        self.single = TransferRun(config, seed, rundir, progress, seeds,
+                                  source=load_one_source(config, config.source[0], device),
+                                  prior=prior)
+        one = self.single
+        self.ctx, self.source, self.comp = one.ctx, one.source, one.comp
+        self.robot, self.task, self.agent, self.target = one.robot, one.task, one.agent, one.target
+        self.n_prior = 0 if prior is None else len(prior)
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
                                init_alpha=config.init_alpha)
-        self.source_agent = self.new_agent(sac_config)
-        self.scale_observations(self.source_agent)
+        self.source_agent = one.new_agent(sac_config)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
-        if self.classifiers is not None:
-            self.classifiers = CoTrainedDynamics(self.classifiers, self._make_classifiers(),
-                                                 self.beta)
-            self.classifiers.observe_target(n_prior)
+        if one.classifiers is not None:  # theta_st and theta_ts: Algorithm 1 steps both
+            one.classifiers = CoTrainedDynamics(
+                one.classifiers, make_classifiers(self.ctx, one.layout, self.source), self.beta)
+            one.classifiers.observe_target(self.n_prior)
+        self.classifiers = one.classifiers
         self.source_explorer = ThetaController(config.explore_theta)
         self.source_refs = references(self.source.robot, self.source.task,
                                       config.eval_episodes)
         self.mixing = False
 
-    def _load_prior(self) -> SourceData | None:
-        if len(self.config.source) < 2:
+    @property
+    def updates(self) -> int:
+        return self.single.updates
+
+    @updates.setter
+    def updates(self, value: int) -> None:
+        self.single.updates = value
+
+    @property
+    def wall_s(self) -> float:
+        return self.single.wall_s
+
+    @wall_s.setter
+    def wall_s(self, value: float) -> None:
+        self.single.wall_s = value
+
+    @property
+    def target_buffer(self) -> TargetBuffer:
+        return self.single.target_buffer
+
+    @staticmethod
+    def _load_prior(config: TransferConfig, robot, task, device) -> SourceData | None:
+        if len(config.source) < 2:
             return None
-        prior = load_one_source(self.config, self.config.source[1], self.device)
-        if prior.robot != self.robot or prior.task != self.task:
+        prior = load_one_source(config, config.source[1], device)
+        if prior.robot != robot or prior.task != task:
             raise RcOfflineError(
                 f"--algorithm cotrain: the second dataset is R2's own data and must come from "
-                f"the target world {self.robot.name}/{self.task.name}, not {prior.name}; for "
+                f"the target world {robot.name}/{task.name}, not {prior.name}; for "
                 "two source worlds use --algorithm multi")
         return prior
 
@@ -232,7 +259,7 @@ class CoTrainRun(TransferRun):
                 "bc_mask": torch.zeros(n, device=self.device)}
         if self.classifiers is not None and self.classifiers.warmed_up:
             delta_dyn = self.classifiers.delta_r_reverse(obs, action, next_obs)
-            reward = reward + self.dynamics_weight(self.source_agent) * delta_dyn
+            reward = reward + dynamics_weight(self.config, self.source_agent) * delta_dyn
             stats["delta_r_dynamics_reverse"] = delta_dyn.mean()
             part["delta"] = delta_dyn
         part["reward"] = reward
@@ -263,7 +290,7 @@ class CoTrainRun(TransferRun):
             self.classifiers.mixing = self.mixing
             self.classifiers.last_reverse = {}
         # target step, theta_st + theta_ts, pi_target update
-        metrics = yield from super().step_requests()
+        metrics = yield from self.single.step_requests()
         if self.classifiers is not None and self.classifiers.last_reverse:
             metrics["classifier_loss_reverse"] = self.classifiers.last_reverse["loss"]
         batch, stats = self._source_learner_batch()
@@ -276,7 +303,7 @@ class CoTrainRun(TransferRun):
 
     # -- evaluation, checkpoints, summary ---------------------------------------------------
     def evaluate(self) -> dict[str, float]:
-        out = super().evaluate()
+        out = self.single.evaluate()
         res = evaluate(ActorPolicy(self.source_agent.act), self.source.robot, self.source.task,
                        self.config.eval_episodes)
         out.update({"source_eval_return": res.mean_return,
@@ -286,21 +313,23 @@ class CoTrainRun(TransferRun):
         return out
 
     def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
-        out = super().checkpoint_tensors()
+        out = self.single.checkpoint_tensors()
         out.update({f"source_agent.{k}": v for k, v in self.source_agent.state_dict().items()})
         out["explore.source"] = self.source_explorer.state_tensor()
         return out
 
-    def restore(self) -> None:
-        super().restore()
-        tensors, _ = self.rundir.load_checkpoint()
+    def checkpoint_meta(self) -> dict:
+        return self.single.checkpoint_meta()
+
+    def load_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
+        self.single.load_checkpoint(tensors, meta)
         n = len("source_agent.")
         self.source_agent.load_state_dict(
             {k[n:]: v for k, v in tensors.items() if k.startswith("source_agent.")})
         self.source_explorer.load_state_tensor(tensors["explore.source"])
 
-    def summary(self, latest: dict) -> dict:
-        out = super().summary(latest)
+    def final_summary(self, latest: dict) -> dict:
+        out = self.single.final_summary(latest)
         out.update({
             "target_prior_transitions": self.n_prior,
             "source_learner": {"world": self.source.name,
@@ -310,7 +339,7 @@ class CoTrainRun(TransferRun):
                                "expert_return": self.source_refs.expert,
                                "floor_return": self.source_refs.floor},
             "cotrain": {"beta": self.beta, "r_co": self.r_co},
-            "exploration": {"target": self.explorer.state_dict(),
+            "exploration": {"target": self.single.explorer.state_dict(),
                             "source": self.source_explorer.state_dict()},
         })
         return out

@@ -33,8 +33,10 @@ import numpy as np
 import torch
 
 from rc_offline.agents.sac import Batch, SACConfig
-from rc_offline.cards import RobotCard, TaskCard
+from rc_offline.cards import RobotCard, TaskCard, load_robot, load_task
 from rc_offline.envs.evaluation import ActorPolicy, References, evaluate, references
+from rc_offline.envs.family import relabels_goals
+from rc_offline.envs.layout import layout_of
 from rc_offline.envs.tasks import (
     relabel_transitions,
     sample_goals_torch,
@@ -49,9 +51,23 @@ from rc_offline.transfer.cotrain import (
     setting,
 )
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
+from rc_offline.transfer.loop import Run, open_run
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
-from rc_offline.transfer.single import Compensation, TargetBuffer, TransferRun
+from rc_offline.transfer.single import (
+    Compensation,
+    TargetBuffer,
+    active_compensation,
+    check_same_layout,
+    dynamics_weight,
+    make_classifiers,
+    new_learner,
+    observation_stats,
+    refuse_non_reacher,
+    start_updates,
+    summary_fields,
+    target_steps_due,
+)
 from rc_offline.transfer.sources import SourceData
 
 DEFAULT_MIX_ALPHA = 0.5  # share of task-compensated samples in a batch's neighbour part
@@ -142,16 +158,13 @@ class Transfer:
     compensation: SharedDynamics | SharedTaskCompensation
 
 
-class MultiTransferRun(TransferRun):
-    """State and loop of one Algorithm-3 run; ``run()`` returns the summary dict."""
+class MultiTransferRun(Run):
+    """One Algorithm-3 run, composed of its four grid worlds (learner, data, budget), the
+    shared R1<->R2 classifiers and the shared T1<->T2 task compensation."""
 
     extra_metric_columns = tuple(f"{w.lower()}_{k}" for w in WORLDS for k in
                           ("eval_return", "eval_score", "eval_success", "theta")) + (
         "m12_target_steps", "m21_target_steps")
-
-    def _load_source(self) -> SourceData:
-        """Only the first dataset is Algorithm 1's source; the second is loaded apart."""
-        return load_one_source(self.config, self.config.source[0], self.device)
 
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
                  progress: bool = True, seeds: SeedSlot | None = None):
@@ -165,10 +178,26 @@ class MultiTransferRun(TransferRun):
         self.mix_alpha = float(setting(config, "mix_alpha", DEFAULT_MIX_ALPHA))
         if not 0.0 <= self.mix_alpha <= 1.0:
             raise RcOfflineError(f"multi: mix_alpha must be in [0, 1], got {self.mix_alpha}")
-        # Algorithm 1's set-up for the primary target with M11 as source: the primary
-        # TargetWorld, its buffer and learner, the schedule, references, RNG
-        super().__init__(config, seed, rundir, progress, seeds)
-        d11 = self.source
+        self.ctx = open_run(config, seed, rundir, progress, seeds)
+        self.robot, self.task = load_robot(config.robot), load_task(config.task)
+        self.layout = layout_of(self.robot, self.task)
+        refuse_non_reacher(config, self.layout, self.robot)
+        d11 = load_one_source(config, config.source[0], self.device)
+        check_same_layout(d11, self.layout, self.robot)
+        # the primary target's world, budget, buffer and learner; every learner scales its
+        # observations with M11's statistics (goals relabelled as for the primary target)
+        self.target = TargetWorld(self.robot, self.task, config.budget, seed)
+        self.target_buffer = TargetBuffer(max(config.budget, 1), self.layout, self.device)
+        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
+                               init_alpha=config.init_alpha)
+        self.agent = new_learner(self.ctx, self.layout, sac_config, None)
+        relabels = (active_compensation(config, d11).task and config.goal_relabel
+                    and relabels_goals(self.task))
+        stats = observation_stats(self.ctx, d11, self.task if relabels else None)
+        if stats is not None:
+            self.agent.set_observation_stats(*stats)
+        self.updates, self.wall_s = 0, 0.0
+        self.start_updates = start_updates(config)
         d22 = load_one_source(config, config.source[1], self.device)
         r1, t1, r2, t2 = d11.robot, d11.task, d22.robot, d22.task
         if r1 == r2 or t1 == t2:
@@ -181,14 +210,11 @@ class MultiTransferRun(TransferRun):
                 f"--algorithm multi: the target {self.robot.name}/{self.task.name} must be "
                 f"{r1.name}/{t2.name} (M12) or {r2.name}/{t1.name} (M21)")
         self.primary = primary[0]
-        self.classifiers = None  # dynamics compensation lives in self.dynamics (shared)
         self.comp = Compensation(True, True, ["multi: shared R1<->R2 classifiers, shared "
                                               "T1<->T2 task compensation"])
-        self.dynamics = SharedDynamics(self._make_classifiers(), r1, r2)
+        self.dynamics = SharedDynamics(make_classifiers(self.ctx, self.layout, d11), r1, r2)
         self.task_comp = SharedTaskCompensation(t1, t2, config.goal_relabel,
                                                 config.relabel_mode == "rotate")
-        sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
-                               init_alpha=config.init_alpha)
         secondary = "M21" if self.primary == "M12" else "M12"
         sec_robot, sec_task = cells[secondary]
         sec_seed = int(np.random.SeedSequence([seed, 21]).generate_state(1)[0])
@@ -199,9 +225,7 @@ class MultiTransferRun(TransferRun):
                              ThetaController(config.explore_theta), target)
 
         def new_agent() -> SeedMember:
-            agent = self.new_agent(sac_config)
-            self.scale_observations(agent)
-            return agent
+            return new_learner(self.ctx, self.layout, sac_config, stats)
 
         self.worlds: dict[str, GridWorld] = {
             "M11": cell("M11", r1, t1, new_agent(), d11),
@@ -277,7 +301,7 @@ class MultiTransferRun(TransferRun):
             if self.dynamics.classifiers.warmed_up:
                 delta = self.dynamics.delta(dyn_nb.robot, world.robot, part["obs"],
                                             part["action"], part["next_obs"])
-                part["reward"] = part["reward"] + self.dynamics_weight(world.agent) * delta
+                part["reward"] = part["reward"] + dynamics_weight(cfg, world.agent) * delta
                 part["delta"] = delta
                 stats["delta_r_dynamics"] = delta.mean()
             parts.append(part)
@@ -303,7 +327,9 @@ class MultiTransferRun(TransferRun):
     # -- one iteration of Algorithm 3 ---------------------------------------------------------
     def step_requests(self) -> StepRequests:
         for name in ("M12", "M21"):
-            for _ in range(self.target_steps_due(self.worlds[name].target)):
+            target = self.worlds[name].target
+            for _ in range(target_steps_due(target, self.updates, self.start_updates,
+                                            self.config.updates)):
                 self._take_world_step(self.worlds[name])
         metrics = dict((yield from self._update_dynamics()))
         for name, world in self.worlds.items():
@@ -334,7 +360,8 @@ class MultiTransferRun(TransferRun):
         return out
 
     def checkpoint_tensors(self) -> dict[str, torch.Tensor]:
-        out = super().checkpoint_tensors()  # primary learner + buffer, RNG
+        out = {f"agent.{k}": v for k, v in self.agent.state_dict().items()}  # the primary's
+        out.update(self.target_buffer.tensors())
         out.update({f"dynamics.{k}": v for k, v in self.dynamics.classifiers.state_dict().items()})
         for name, w in self.worlds.items():
             out[f"world.{name}.explore"] = w.explorer.state_tensor()
@@ -347,13 +374,17 @@ class MultiTransferRun(TransferRun):
                 out[f"world.{name}.target_state"] = torch.tensor(list(state), dtype=torch.uint8)
         return out
 
-    def restore(self) -> None:
-        super().restore()
-        tensors, _ = self.rundir.load_checkpoint()
+    def checkpoint_meta(self) -> dict:
+        return {"target": self.target.state(), "agent": self.agent.hparams()}
 
+    def load_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
         def sub(prefix: str) -> dict[str, torch.Tensor]:
             return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
 
+        self.agent.load_state_dict(sub("agent."))
+        if "target_buffer.obs" in tensors:
+            self.target_buffer.load(tensors)
+        self.target.restore(meta["target"])
         self.dynamics.classifiers.load_state_dict(sub("dynamics."))
         for name, w in self.worlds.items():
             w.explorer.load_state_tensor(tensors[f"world.{name}.explore"])
@@ -367,8 +398,10 @@ class MultiTransferRun(TransferRun):
                 state = bytes(tensors[f"world.{name}.target_state"].tolist()).decode()
                 w.target.restore(json.loads(state))
 
-    def summary(self, latest: dict) -> dict:
-        out = super().summary(latest)
+    def final_summary(self, latest: dict) -> dict:
+        primary = self.worlds[self.primary]
+        out = summary_fields(self, latest, source_world=None, refs=primary.refs,
+                             comp=self.comp, explorer=primary.explorer)
 
         def entry(name: str) -> dict:
             w, p = self.worlds[name], name.lower()

@@ -9,16 +9,13 @@ data; ``source``: no target steps and no compensation, evaluated zero-shot on th
 
 from __future__ import annotations
 
-import math
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
-from rc_offline.agents.allocator import keep_freed_memory
-from rc_offline.agents.sac import SAC, Batch, SACConfig, metrics_to_floats
+from rc_offline.agents.sac import SAC, Batch, SACConfig
 from rc_offline.cards import load_robot, load_task
 from rc_offline.compensation.classifiers import ClassifierMember
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
@@ -34,19 +31,10 @@ from rc_offline.errors import RcOfflineError
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
-from rc_offline.transfer.rundir import RunDirectory, final_policy_video
-from rc_offline.transfer.seeds import (
-    SeedGroup,
-    SeedMember,
-    SeedSlot,
-    SeedStreams,
-    StepRequests,
-    active,
-    alone,
-    lockstep,
-)
+from rc_offline.transfer.loop import Run, RunContext, open_run
+from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
 from rc_offline.transfer.sources import SourceData, load_sources
-from rc_offline.transfer.threads import NeighbourWatch
 
 # The reacher's feature sets; a world whose observation holds no goal and no base angle
 # (locomotion) gives its classifiers every observation entry under each name.
@@ -62,14 +50,6 @@ def classifier_features(name: str, layout: WorldLayout) -> list[int]:
 
 RANDOM_TARGET_STEPS = 100  # target-only SAC starts with random actions, as SB3 does
 DIAGNOSTIC_TRANSITIONS = 2000  # source transitions replayed in the target for diagnostics
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise RcOfflineError("--device cuda: no CUDA device is available; use --device cpu")
-    return torch.device(name)
 
 
 class TargetBuffer:
@@ -101,6 +81,18 @@ class TargetBuffer:
         if signals is not None:
             self.signals[i] = torch.as_tensor(signals, dtype=torch.float32)
         self.size += 1
+
+    @classmethod
+    def holding(cls, prior: SourceData | None, budget: int, layout: WorldLayout,
+                device: torch.device) -> TargetBuffer:
+        """Room for ``budget`` steps after ``prior`` (recorded target-world data, not
+        budgeted; None: an empty buffer)."""
+        n_prior = 0 if prior is None else len(prior)
+        buffer = cls(max(n_prior + budget, 1), layout, device)
+        if n_prior:
+            buffer.load({f"target_buffer.{k}": getattr(prior, k)[:n_prior] for k in
+                         ("obs", "action", "reward", "next_obs", "done")})
+        return buffer
 
     def indices(self, n: int, generator: torch.Generator) -> torch.Tensor:
         return torch.randint(0, self.size, (n,), generator=generator, device=self.obs.device)
@@ -160,30 +152,116 @@ def check_same_layout(source: SourceData, layout: WorldLayout, robot) -> None:
             "and action layout)")
 
 
-class TransferRun:
-    """State and loop of one Algorithm-1 run; ``run()`` returns the summary dict."""
+# -- parts every algorithm builds its learners from ---------------------------------------------
+def start_updates(config: TransferConfig) -> int:
+    """Updates on source data before the first target step (none for target-only SAC)."""
+    return 0 if config.baseline == "target" else min(config.start_updates, config.updates // 5)
 
-    extra_metric_columns: tuple[str, ...] = ()  # CSV columns after METRIC_COLUMNS (Alg. 2, 3)
+
+def target_steps_due(target: TargetWorld, updates: int, start: int, total_updates: int) -> int:
+    """Target steps ``target`` takes before update ``updates``: its budget is spread evenly
+    over the first 80% of the updates after ``start`` (several per update when the budget
+    exceeds the updates, as in high-resource runs)."""
+    budget = target.target_budget
+    if budget == 0 or updates < start or target.remaining <= 0:
+        return 0
+    span = max(1, int(0.8 * (total_updates - start)))
+    done = updates - start + 1
+    owed = min(budget, -(-budget * done // span))  # ceil
+    return max(0, owed - target.used)
+
+
+def dynamics_weight(config: TransferConfig, agent: SeedMember) -> torch.Tensor | float:
+    """The weight of delta_r_dynamics in ``agent``'s rewards (``dynamics_temperature``)."""
+    if config.dynamics_temperature:
+        return config.w_dynamics * agent.alpha
+    return config.w_dynamics
+
+
+def relabel(ctx: RunContext, task, obs: torch.Tensor, next_obs: torch.Tensor | None,
+            k: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Relabel the first ``k`` rows of ``obs`` (and ``next_obs``) in place with fresh goals
+    of ``task`` (``relabel_mode``), the same for a transition's two observations."""
+    if k:
+        goals = sample_goals_torch(task, k, ctx.generator, ctx.device)
+        rotate = ctx.config.relabel_mode == "rotate"
+        new_obs, new_next = relabel_transitions(
+            obs[:k], obs[:k] if next_obs is None else next_obs[:k], goals, rotate)
+        obs[:k] = new_obs
+        if next_obs is not None:
+            next_obs[:k] = new_next
+    return obs, next_obs
+
+
+def observation_stats(ctx: RunContext, source: SourceData | None, relabel_task=None
+                      ) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Mean and std of the source observations the learners train on (goals of
+    ``relabel_task`` relabelled in the same share as in training); None without a source
+    or with scaling off."""
+    if source is None or not ctx.config.obs_normalization:
+        return None
+    n = min(len(source), 20_000)
+    obs = source.obs[source.indices(n, ctx.generator)]
+    if relabel_task is not None:
+        obs = relabel(ctx, relabel_task, obs.clone(), None,
+                      round(n * ctx.config.relabel_fraction))[0]
+    return obs.mean(0), obs.std(0, unbiased=False)
+
+
+def new_learner(ctx: RunContext, layout: WorldLayout, config: SACConfig,
+                stats: tuple[torch.Tensor, torch.Tensor] | None) -> SeedMember:
+    """A learner: its seed's member of a stacked SAC, drawn from the RNG now (as a
+    single-seed SAC would be), with the run's observation statistics."""
+    agent = ctx.seed_slot.learner(layout.obs_dim, layout.act_dim, config, ctx.device)
+    if stats is not None:
+        agent.set_observation_stats(*stats)
+    return agent
+
+
+def make_classifiers(ctx: RunContext, layout: WorldLayout, source: SourceData):
+    """This seed's member of the group's stacked domain classifiers, their inputs
+    standardised with ``source`` statistics (so noise_std is in units of spread)."""
+    from rc_offline.compensation.classifiers import ClassifierConfig
+
+    config = ctx.config
+    features = classifier_features(config.classifier_features, layout)
+    cfg = ClassifierConfig(state_features=features, noise_std=config.classifier_noise,
+                           min_target_transitions=config.classifier_warmup,
+                           clip=config.delta_r_clip or None)
+    classifiers = ctx.seed_slot.classifiers(layout.act_dim, cfg, ctx.device)
+    idx = source.indices(min(len(source), 20_000), ctx.generator)
+    classifiers.set_input_stats(source.obs[idx], source.action[idx], source.next_obs[idx])
+    return classifiers
+
+
+def refuse_non_reacher(config: TransferConfig, layout: WorldLayout, robot) -> None:
+    """Algorithms 2 and 3 relabel goals and share classifiers between reacher tasks."""
+    if not layout.goal_conditioned:
+        raise RcOfflineError(f"--algorithm {config.algorithm}: Algorithms 2 and 3 are built "
+                             f"for reacher worlds; {robot.name!r} takes --algorithm single")
+
+
+class TransferRun(Run):
+    """One Algorithm-1 run, composed of its parts: the source data, the target world and
+    its buffer, the learner, the compensators (domain classifiers, reward model, dynamics
+    model) and the diagnostics. :class:`~.loop.RunLoop` drives it; Algorithm 2 holds one
+    for its target learner."""
+
     def __init__(self, config: TransferConfig, seed: int, rundir: RunDirectory,
-                 progress: bool = True, seeds: SeedSlot | None = None):
-        """``seeds``: this run's place among seeds stepped together (:mod:`.seeds`); None
-        for a run alone."""
-        self.config, self.seed, self.rundir, self.show_progress = config, seed, rundir, progress
-        self.seed_slot = seeds or alone()
-        torch.set_num_threads(config.threads)
-        keep_freed_memory()  # speed must not hang on how glibc's malloc adapted so far
-        torch.manual_seed(seed)
-        self.device = resolve_device(config.device)
-        self.generator = torch.Generator(device=self.device).manual_seed(seed)
+                 progress: bool = True, seeds: SeedSlot | None = None, *,
+                 source: SourceData | None = None, prior: SourceData | None = None):
+        """``source``: the source data (default: ``config.source`` loaded; none for
+        target-only SAC); ``prior``: recorded data of the target world itself, in the
+        target buffer before the first budgeted step (Algorithm 2's R2 data)."""
+        self.ctx = open_run(config, seed, rundir, progress, seeds)
         self.robot, self.task = load_robot(config.robot), load_task(config.task)
         self.layout = layout_of(self.robot, self.task)
-        if config.algorithm != "single" and not self.layout.goal_conditioned:
-            raise RcOfflineError(f"--algorithm {config.algorithm}: Algorithms 2 and 3 are built "
-                                 f"for reacher worlds; {self.robot.name!r} takes --algorithm "
-                                 "single")
         # goals to relabel source transitions with exist in goal-reaching task families only
         self.relabels = config.goal_relabel and relabels_goals(self.task)
-        self.source = None if config.baseline == "target" else self._load_source()
+        if config.baseline == "target":
+            self.source = None
+        else:
+            self.source = source if source is not None else load_sources(config, self.device)
         if self.source is not None:
             check_same_layout(self.source, self.layout, self.robot)
         self.comp = active_compensation(config, self.source)
@@ -196,11 +274,13 @@ class TransferRun:
                                               and not relabels_goals(self.task))
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
-        self.target_buffer = TargetBuffer(max(budget, 1), self.layout, self.device)
-        self.agent = self.new_agent(self.sac_config())
-        self.observation_stats = self._observation_stats()
-        self.scale_observations(self.agent)
-        self.classifiers = (self._make_classifiers()
+        self.target_buffer = TargetBuffer.holding(prior, budget, self.layout, self.device)
+        self.agent = new_learner(self.ctx, self.layout, self.sac_config(), None)
+        self.observation_stats = observation_stats(
+            self.ctx, self.source, self.task if self.comp.task and self.relabels else None)
+        if self.observation_stats is not None:
+            self.agent.set_observation_stats(*self.observation_stats)
+        self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
                             if self.comp.dynamics and config.compensation != "model" else None)
         self.reward_model = self._make_reward_model() if self.comp.task and (
             config.target_reward_model or not config.source_rewards) else None
@@ -209,8 +289,7 @@ class TransferRun:
                                else None)
         self._check_source_signals()
         self.updates = 0
-        self.start_updates = 0 if config.baseline == "target" else min(config.start_updates,
-                                                                        config.updates // 5)
+        self.start_updates = start_updates(config)
         self.explorer = ThetaController(config.explore_theta)
         self.wall_s = 0.0
         self.refs = references(self.robot, self.task, config.eval_episodes)
@@ -219,7 +298,6 @@ class TransferRun:
         self.feasibility = self._make_feasibility_check()
         self.oracle_delta = self._make_oracle_delta()
         self.saturation_warned = False
-        self._stopped = False  # --stop-score reached (set at each evaluation)
 
     def _check_source_signals(self) -> None:
         """Δr_task recomputes the target task's reward on source transitions; a world whose
@@ -246,15 +324,10 @@ class TransferRun:
         return online_source(self.source, goal_task, n, self.seed), every
 
     # -- set-up -----------------------------------------------------------------------------
-    def _load_source(self) -> SourceData:
-        """The source buffer (Algorithms 2 and 3 override this: they load one world each)."""
-        return load_sources(self.config, self.device)
-
     def new_agent(self, config: SACConfig) -> SeedMember:
-        """A learner for this run: its seed's member of a stacked SAC, drawn from the RNG
-        now (as a single-seed SAC would be)."""
-        return self.seed_slot.learner(self.layout.obs_dim, self.layout.act_dim, config,
-                                      self.device)
+        """Another learner of this run (Algorithm 2's source learner), drawn from the RNG
+        now, with the run's observation statistics."""
+        return new_learner(self.ctx, self.layout, config, self.observation_stats)
 
     def sac_config(self) -> SACConfig:
         """The learner's settings: BC on the recorded goals, advantage-weighted BC on the
@@ -269,57 +342,12 @@ class TransferRun:
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
 
-    def _observation_stats(self) -> tuple[torch.Tensor, torch.Tensor] | None:
-        """Mean and std of the source observations the learner trains on (goals relabelled
-        in the same share as in training); None without a source or with scaling off."""
-        if self.source is None or not self.config.obs_normalization:
-            return None
-        n = min(len(self.source), 20_000)
-        idx = self.source.indices(n, self.generator)
-        obs = self.source.obs[idx]
-        if self.comp.task and self.relabels:
-            obs = self._relabel(obs.clone(), None, round(n * self.config.relabel_fraction))[0]
-        return obs.mean(0), obs.std(0, unbiased=False)
-
-    def scale_observations(self, agent: SeedMember) -> None:
-        """Give ``agent`` the run's observation statistics (identity when there are none)."""
-        if self.observation_stats is not None:
-            agent.set_observation_stats(*self.observation_stats)
-
     def _relabel(self, obs: torch.Tensor, next_obs: torch.Tensor | None,
                  k: int) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Relabel the first ``k`` rows of ``obs`` (and ``next_obs``) in place with fresh
-        target-task goals (``relabel_mode``), the same for a transition's two observations."""
-        if k:
-            goals = sample_goals_torch(self.task, k, self.generator, self.device)
-            rotate = self.config.relabel_mode == "rotate"
-            new_obs, new_next = relabel_transitions(
-                obs[:k], obs[:k] if next_obs is None else next_obs[:k], goals, rotate)
-            obs[:k] = new_obs
-            if next_obs is not None:
-                next_obs[:k] = new_next
-        return obs, next_obs
+        return relabel(self.ctx, self.task, obs, next_obs, k)
 
     def dynamics_weight(self, agent: SeedMember) -> torch.Tensor | float:
-        """The weight of delta_r_dynamics in ``agent``'s rewards (``dynamics_temperature``)."""
-        if self.config.dynamics_temperature:
-            return self.config.w_dynamics * agent.alpha
-        return self.config.w_dynamics
-
-    def _make_classifiers(self):
-        from rc_offline.compensation.classifiers import ClassifierConfig
-
-        features = classifier_features(self.config.classifier_features, self.layout)
-        cfg = ClassifierConfig(state_features=features, noise_std=self.config.classifier_noise,
-                               min_target_transitions=self.config.classifier_warmup,
-                               clip=self.config.delta_r_clip or None)
-        # this seed's member of the group's stacked classifiers
-        classifiers = self.seed_slot.classifiers(self.layout.act_dim, cfg, self.device)
-        # standardise inputs with source statistics, so noise_std is in units of spread
-        idx = self.source.indices(min(len(self.source), 20_000), self.generator)
-        classifiers.set_input_stats(self.source.obs[idx], self.source.action[idx],
-                                    self.source.next_obs[idx])
-        return classifiers
+        return dynamics_weight(self.config, agent)
 
     def _make_feasibility_check(self):
         """Source transitions replayed in the target simulator (their true dynamics gap), to
@@ -435,7 +463,7 @@ class TransferRun:
             terminated=lambda next_obs: terminated(self.robot, self.task, next_obs),
             exact_reward=exact, generator=self.generator, device=self.device)
         cfg = self.config
-        model = self.seed_slot.dynamics_model(
+        model = self.ctx.seed_slot.dynamics_model(
             self.layout.obs_dim, self.layout.act_dim,
             DynamicsModelConfig(members=cfg.model_ensemble, data=cfg.model_data), self.device)
         return ModelRollouts(cfg, model, inputs)
@@ -454,7 +482,7 @@ class TransferRun:
         from rc_offline.compensation.task import RewardModelConfig
 
         config = RewardModelConfig(features=list(range(self.layout.obs_dim)))
-        return self.seed_slot.reward_model(self.layout.act_dim, config, self.device)
+        return self.ctx.seed_slot.reward_model(self.layout.act_dim, config, self.device)
 
     # -- one update ---------------------------------------------------------------------------
     def _take_target_step(self) -> None:
@@ -474,18 +502,10 @@ class TransferRun:
         if self.classifiers is not None:
             self.classifiers.observe_target(1)
 
-    def target_steps_due(self, target: TargetWorld | None = None) -> int:
-        """Target steps ``target`` (default: the run's) takes before this update: its budget
-        is spread evenly over the first 80% of the updates after ``start_updates`` (several
-        per update when the budget exceeds the updates, as in high-resource runs)."""
-        target = target or self.target
-        budget = target.target_budget
-        if budget == 0 or self.updates < self.start_updates or target.remaining <= 0:
-            return 0
-        span = max(1, int(0.8 * (self.config.updates - self.start_updates)))
-        done = self.updates - self.start_updates + 1
-        owed = min(budget, -(-budget * done // span))  # ceil
-        return max(0, owed - target.used)
+    def target_steps_due(self) -> int:
+        """Target steps the run takes before this update (:func:`target_steps_due`)."""
+        return target_steps_due(self.target, self.updates, self.start_updates,
+                                self.config.updates)
 
     def _source_batch(self, n: int) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
         src = self.source
@@ -640,10 +660,6 @@ class TransferRun:
         self.updates += 1
         return metrics
 
-    def step(self) -> dict[str, torch.Tensor]:
-        """One update of this run alone."""
-        return lockstep([self.step_requests()], None)[0]
-
     # -- evaluation, checkpoints -------------------------------------------------------------
     def evaluate(self) -> dict[str, float]:
         result = evaluate(ActorPolicy(self.agent.act), self.robot, self.task,
@@ -667,23 +683,12 @@ class TransferRun:
         if self.online is not None:
             out.update(self.source.online_tensors())
         out["explore.target"] = self.explorer.state_tensor()
-        out["rng.torch"] = torch.get_rng_state()
-        if self.device.type == "cuda":  # SAC's and the classifiers' randn_like draw from it
-            out["rng.cuda"] = torch.cuda.get_rng_state(self.device)
-        out["rng.generator"] = self.generator.get_state()
         return out
 
     def checkpoint_meta(self) -> dict:
-        """JSON part of the checkpoint (subclasses add their own keys)."""
-        return {"updates": self.updates, "target": self.target.state(), "seed": self.seed,
-                "wall_s": self.wall_s,
-                "agent": self.agent.hparams()}
+        return {"target": self.target.state(), "agent": self.agent.hparams()}
 
-    def save_checkpoint(self) -> None:
-        self.rundir.save_checkpoint(self.checkpoint_tensors(), self.checkpoint_meta())
-
-    def restore(self) -> None:
-        tensors, meta = self.rundir.load_checkpoint()
+    def load_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
         self.agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
         if self.classifiers is not None:
             self.classifiers.load_state_dict(
@@ -697,74 +702,15 @@ class TransferRun:
             self.model_rollouts.load(tensors)
         if self.online is not None:  # online episodes restart; the buffer is kept
             self.source.load_online(tensors)
-        torch.set_rng_state(tensors["rng.torch"])
-        if "rng.cuda" in tensors and self.device.type == "cuda":
-            torch.cuda.set_rng_state(tensors["rng.cuda"], self.device)
-        self.generator.set_state(tensors["rng.generator"])
-        self.updates = int(meta["updates"])
         self.target.restore(meta["target"])
         self.explorer.load_state_tensor(tensors["explore.target"])
-        self.wall_s = float(meta["wall_s"])
-        self.rundir.truncate_metrics(self.updates)
 
-    # -- the loop -----------------------------------------------------------------------------
-    def run(self) -> dict:
-        """Run to the end alone; returns the summary."""
-        return run_together([self], None)[0]
-
-    def begin(self) -> None:
-        """Before the first update of this process: progress bar, the update-0 evaluation."""
-        self._bar = _progress(self.config.updates, self.updates, self.show_progress)
-        # resumed from the final checkpoint (killed while finishing): no update runs, so the
-        # summary takes the last logged evaluation
-        self._latest: dict = self.rundir.last_metrics() if self.updates else {}
-        self._check_stop_score()  # a resumed run that had stopped stays stopped
-        self._last_time, self._last_updates = time.perf_counter(), self.updates
-        if self.updates == 0:
-            self._latest = self._log({"updates": 0, **self.evaluate()}, self._last_time,
-                                     self._last_updates)
-        # latest value of every training metric (some are not computed on every update)
-        self._metrics: dict[str, torch.Tensor] = {}
-
-    @property
-    def finished(self) -> bool:
-        return self.updates >= self.config.updates or self.reached_stop_score
-
-    @property
-    def reached_stop_score(self) -> bool:
-        """``stop_score``: an evaluation after an update scored at least that much (a source
-        policy stopped part-way, as D4RL's 'medium' datasets were collected)."""
-        return self._stopped
-
-    def _check_stop_score(self) -> None:
-        score, stop = self._latest.get("eval_score"), self.config.stop_score
-        self._stopped = (stop is not None and self.updates > 0 and isinstance(score, float)
-                         and score >= stop)
-
-    def after_update(self, metrics: dict[str, torch.Tensor]) -> None:
-        """Progress, evaluation and log row, checkpoint: what follows each update."""
-        cfg = self.config
-        self._metrics.update(metrics)
-        self._bar.update(1)
-        if self.updates % cfg.eval_every == 0 or self.updates == cfg.updates:
-            row = {"updates": self.updates, **metrics_to_floats(self._metrics),
-                   **self.evaluate()}
-            self._latest = self._log(row, self._last_time, self._last_updates)
-            self._check_stop_score()
-            self._last_time, self._last_updates = time.perf_counter(), self.updates
-            self._bar.set_postfix(target_steps=self.target.used,
-                                  score=_shown(self._latest["eval_score"], ".1f"),
-                                  ups=_shown(self._latest["updates_per_s"], ".0f"))
-        if (self.updates % cfg.checkpoint_every == 0 or self.updates == cfg.updates
-                or self.reached_stop_score):
-            self.save_checkpoint()
-
-    def end(self) -> dict:
-        """After the last update: online rollouts, final diagnostics; returns the summary."""
-        self._bar.close()
+    # -- the end of a run ---------------------------------------------------------------------
+    def final_summary(self, latest: dict) -> dict:
+        """After the last update: online rollouts, final diagnostics, the summary."""
         if self.online is not None:
             self._log_online_rollouts()
-        summary = self.summary(self._latest)
+        summary = self.summary(latest)
         diagnostics = self._final_dynamics_diagnostics()
         if diagnostics is not None:
             summary["dynamics_diagnostics"] = diagnostics
@@ -798,226 +744,32 @@ class TransferRun:
                 "rc_offline_version": __version__}
         self.online.write_dataset(self.rundir.path / "source_rollouts", meta)
 
-    def _log(self, row: dict, since: float, since_updates: int) -> dict:
-        elapsed = time.perf_counter() - since
-        self.wall_s += elapsed
-        ordered = {"updates": row.pop("updates"), "target_steps": self.target.used, **row,
-                   "updates_per_s": (self.updates - since_updates) / max(elapsed, 1e-9),
-                   "wall_s": self.wall_s}
-        ordered = {k: _csv_value(ordered.get(k))
-                   for k in (*METRIC_COLUMNS, *self.extra_metric_columns)}
-        self.rundir.append_metrics(ordered)
-        return ordered
-
     def summary(self, latest: dict) -> dict:
-        return {
-            "seed": self.seed, "algorithm": self.config.algorithm, "baseline": self.config.baseline,
-            "target_world": f"{self.robot.name}/{self.task.name}",
-            "source_world": None if self.source is None else self.source.name,
-            "target_budget": self.target.target_budget, "target_steps_used": self.target.used,
-            "source_online_steps": 0 if self.online is None else self.online.steps,
-            "updates": self.updates, "final_return": latest.get("eval_return"),
-            "final_score": latest.get("eval_score"), "final_success": latest.get("eval_success"),
-            "expert_return": self.refs.expert, "floor_return": self.refs.floor,
-            "compensation": {"dynamics": self.comp.dynamics, "task": self.comp.task,
-                             "dynamics_mode": self.config.compensation if self.comp.dynamics
-                             else None, "notes": self.comp.notes},
-            "exploration": self.explorer.state_dict(),
-            "wall_s": self.wall_s,
-        }
+        return summary_fields(
+            self, latest, source_world=None if self.source is None else self.source.name,
+            refs=self.refs, comp=self.comp, explorer=self.explorer,
+            online_steps=0 if self.online is None else self.online.steps)
 
 
-METRIC_COLUMNS = (
-    "updates", "target_steps", "eval_return", "eval_score", "eval_success",
-    "eval_final_distance", "classifier_loss", "acc_sa", "acc_sas", "delta_r_dynamics",
-    "delta_r_task", "delta_r_clipped", "alpha", "critic_loss", "actor_loss", "alpha_loss",
-    "q_mean", "entropy", "bc_loss", "reward_model_loss", "theta", "dyn_rank_corr",
-    "acc_sas_clean", "model_loss", "model_cut_fraction", "model_penalty", "updates_per_s",
-    "wall_s")
-
-
-def _shown(value: str | float, fmt: str) -> str:
-    """A logged number for the progress bar; a score without a reference is 'nan'."""
-    return format(value, fmt) if isinstance(value, float) else str(value)
-
-
-def _csv_value(value) -> str | float:
-    if value is None:
-        return ""
-    if isinstance(value, torch.Tensor):
-        value = float(value)
-    if isinstance(value, bool | int):
-        return int(value)
-    return float(value) if isinstance(value, float) and math.isfinite(value) else str(value)
-
-
-def _note(line: str) -> None:
-    """A line on stderr above the progress bar, not through it."""
-    from tqdm.auto import tqdm
-
-    tqdm.write(line, file=sys.stderr)
-
-
-def _progress(total: int, initial: int, enabled: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, initial=initial, disable=not enabled, unit="upd",
-                desc="transfer", dynamic_ncols=True, leave=True, mininterval=1.0)
-
-
-# config.algorithm -> the run class; each has __init__(config, seed, rundir, progress),
-# run() -> summary dict, save_checkpoint(), restore() and a metrics_path-compatible log.
-ALGORITHMS = {
-    "single": "rc_offline.transfer.single:TransferRun",
-    "cotrain": "rc_offline.transfer.cotrain:CoTrainRun",
-    "multi": "rc_offline.transfer.multi:MultiTransferRun",
-}
-
-
-def run_class(algorithm: str):
-    import importlib
-
-    module, name = ALGORITHMS[algorithm].split(":")
-    return getattr(importlib.import_module(module), name)
-
-
-def run_together(runs: list[TransferRun], streams: SeedStreams | None) -> list[dict]:
-    """Run K runs of one :class:`.seeds.SeedGroup` (whose ``streams`` these are) to their
-    end, every update of theirs one stacked update; each run's own work happens in its
-    seed's stream. Returns the summaries."""
-    if len({run.updates for run in runs}) > 1:
-        raise ValueError("runs stepped together must be at the same update")
-    for k, run in enumerate(runs):
-        with active(streams, k):
-            run.begin()
-    # several threads: give them back if another process takes a core meanwhile
-    watch = NeighbourWatch(runs[0].config.threads, log=_note)
-    while not runs[0].finished:
-        metrics = lockstep([run.step_requests() for run in runs], streams)
-        for k, run in enumerate(runs):
-            with active(streams, k):
-                run.after_update(metrics[k])
-        watch.check()
-    summaries = []
-    for k, run in enumerate(runs):
-        with active(streams, k):
-            summaries.append(run.end())
-    return summaries
-
-
-def seed_group(seeds: list[int], device: str) -> SeedGroup:
-    """The group K seeds are stepped in (one seed alone: no streams to swap)."""
-    streams = SeedStreams(seeds, resolve_device(device)) if len(seeds) > 1 else None
-    return SeedGroup(len(seeds), streams)
-
-
-def _finish(rundir: RunDirectory, run: TransferRun, summary: dict,
-            video: bool) -> tuple[Path, dict]:
-    from rc_offline.transfer.plots import plot_learning_curve
-
-    plot_learning_curve(rundir.metrics_path, rundir.path / "learning_curve.png", summary)
-    if video:  # the final policy on a few evaluation episodes: policy-ROBOT-TASK.mp4/.png
-        final_policy_video(rundir, run, summary)
-    return rundir.finish(summary), summary
-
-
-def _drop_unresumable(rundirs: list[RunDirectory]) -> None:
-    """After a failure: a partial directory stays for --resume only if it has a checkpoint."""
-    import shutil
-
-    for rundir in rundirs:
-        if not (rundir.path / "checkpoint.safetensors").exists():
-            shutil.rmtree(rundir.path, ignore_errors=True)
-
-
-def run_transfer(config: TransferConfig, seed: int, out: Path, overwrite: bool = False,
-                 progress: bool = True, video: bool = True) -> tuple[Path, dict]:
-    """A run as a pure function of (config, seed): writes one run directory, returns it."""
-    return run_transfer_seeds(config, [seed], [out], overwrite, progress, video)[0]
-
-
-def run_transfer_seeds(config: TransferConfig, seeds: list[int], outs: list[Path],
-                       overwrite: bool = False, progress: bool = True,
-                       video: bool = True) -> list[tuple[Path, dict]]:
-    """K runs of one config in this process, stepped together (the seed axis): each seed
-    writes the run directory it would write alone, with the same results up to fp32
-    round-off of the stacked matmuls."""
-    if config.stop_score is not None and len(seeds) > 1:
-        raise RcOfflineError("--stop-score ends each seed at its own update, and stacked seeds "
-                             "update together: run one seed per process (--seeds-per-process 1)")
-    group = seed_group(seeds, config.device)
-    streams = group.streams
-    rundirs: list[RunDirectory] = []
-    runs: list[TransferRun] = []
-    try:
-        for k, (seed, out) in enumerate(zip(seeds, outs, strict=True)):
-            rundir = RunDirectory.create(out, overwrite=overwrite)
-            rundirs.append(rundir)
-            rundir.write_config({"seed": seed, **config.resolved()})
-            with active(streams, k):
-                runs.append(run_class(config.algorithm)(config, seed, rundir,
-                                                        progress and k == 0, group.slot(k)))
-        summaries = run_together(runs, streams)
-    except BaseException:
-        _drop_unresumable(rundirs)
-        raise
-    return [_finish(d, r, s, video) for d, r, s in zip(rundirs, runs, summaries, strict=True)]
-
-
-def _reopen(path: Path) -> tuple[RunDirectory, TransferConfig, int, int]:
-    """A partial run's directory, config, seed and the update its checkpoint is at."""
-    rundir = RunDirectory.reopen(path)
-    data = rundir.read_config()
-    seed = data.pop("seed", None)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise RcOfflineError(f"{rundir.path / 'config.yaml'}: field 'seed' must be an integer, "
-                             f"got {seed!r}; the run directory is damaged")
-    config = TransferConfig.from_dict(data, str(rundir.path / "config.yaml"))
-    updates = 0
-    if (rundir.path / "checkpoint.safetensors").exists():
-        from rc_offline.transfer.rundir import load_checkpoint_meta
-
-        updates = int(load_checkpoint_meta(rundir.path)["updates"])  # the header only
-    return rundir, config, seed, updates
-
-
-def resume_transfer(path: Path, progress: bool = True, video: bool = True) -> tuple[Path, dict]:
-    return resume_transfers([path], progress, video)[0]
-
-
-def resume_transfers(paths: list[Path], progress: bool = True,
-                     video: bool = True) -> list[tuple[Path, dict]]:
-    """Continue interrupted runs of one config from their checkpoints, stepped together;
-    runs whose checkpoints are at different updates continue in one group per update."""
-    entries: list[tuple[RunDirectory, TransferConfig, int, int]] = []
-    try:
-        for path in paths:
-            entries.append(_reopen(Path(path)))
-        if any(e[1] != entries[0][1] for e in entries):
-            raise RcOfflineError("transfer --resume: runs resumed together must share their "
-                                 "settings (all but the seed); resume them one at a time")
-    except BaseException:
-        for rundir, *_ in entries:  # nothing ran: the runs are as they were
-            (rundir.path / ".lock").unlink(missing_ok=True)
-        raise
-    results: dict[Path, tuple[Path, dict]] = {}
-    for updates in sorted({e[3] for e in entries}):
-        part = [e for e in entries if e[3] == updates]
-        config = part[0][1]
-        group = seed_group([e[2] for e in part], config.device)
-        streams = group.streams
-        runs = []
-        for k, (rundir, _, seed, _) in enumerate(part):
-            with active(streams, k):
-                run = run_class(config.algorithm)(config, seed, rundir,
-                                                  progress and k == 0, group.slot(k))
-                if (rundir.path / "checkpoint.safetensors").exists():
-                    run.restore()
-            runs.append(run)
-        summaries = run_together(runs, streams)
-        for (rundir, *_), run, summary in zip(part, runs, summaries, strict=True):
-            results[rundir.path] = _finish(rundir, run, summary, video)
-    return [results[e[0].path] for e in entries]
+def summary_fields(run: Run, latest: dict, *, source_world: str | None, refs, comp: Compensation,
+                   explorer: ThetaController, online_steps: int = 0) -> dict:
+    """The summary every run writes about its primary target world; ``latest`` is the last
+    metrics row."""
+    config = run.config
+    return {
+        "seed": run.seed, "algorithm": config.algorithm, "baseline": config.baseline,
+        "target_world": f"{run.robot.name}/{run.task.name}", "source_world": source_world,
+        "target_budget": run.target.target_budget, "target_steps_used": run.target.used,
+        "source_online_steps": online_steps,
+        "updates": run.updates, "final_return": latest.get("eval_return"),
+        "final_score": latest.get("eval_score"), "final_success": latest.get("eval_success"),
+        "expert_return": refs.expert, "floor_return": refs.floor,
+        "compensation": {"dynamics": comp.dynamics, "task": comp.task,
+                         "dynamics_mode": config.compensation if comp.dynamics else None,
+                         "notes": comp.notes},
+        "exploration": explorer.state_dict(),
+        "wall_s": run.wall_s,
+    }
 
 
 def load_policy(run: Path, device: str = "cpu") -> SAC:
