@@ -9,6 +9,7 @@ directory) on every world of its robot.
 
     .venv/bin/python benchmarks/locomotion_references.py --episodes 50
     .venv/bin/python benchmarks/locomotion_references.py --policy runs/sources/hopper-v5
+    .venv/bin/python benchmarks/locomotion_references.py --bases Walker2d-v5 Ant-v5
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--policy", type=Path, default=None,
                         help="a run directory: its policy zero-shot on every world of its robot")
+    parser.add_argument("--bases", nargs="+", default=None,
+                        help="only the worlds of these base models (e.g. Walker2d-v5 Ant-v5)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     worlds = read_yaml(ODRL_REFERENCES_FILE)["worlds"]
@@ -44,7 +47,8 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|" + ("---:|---:|" if agent else ""))
     for name, entry in worlds.items():
         robot, task = load_robot(name), load_task(entry["task"])
-        if agent is not None and robot.base != robot_base:
+        if (agent is not None and robot.base != robot_base) or (
+                args.bases is not None and robot.base not in args.bases):
             continue
         start = time.perf_counter()
         lo, hi = float(entry["min"]), float(entry["max"])

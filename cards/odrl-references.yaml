@@ -19,3 +19,7 @@ worlds:
   hopper-morph-medium: {task: hopper-forward, odrl: hopper-morph-torso-medium, min: -26.3360015397715, max: 3234.3}
   walker2d-v5: {task: walker2d-forward, odrl: walker2d-kinematic-footjnt-medium (shared), min: 10.079455055289959, max: 4592.3}
   ant-v5: {task: ant-forward, odrl: ant-kinematic-anklejnt-medium (shared), min: -325.6, max: 5139.832}
+  walker2d-gravity-0.5: {task: walker2d-forward, odrl: walker2d-gravity-0.5, min: 10.079455055289959, max: 5194.713}
+  walker2d-friction-0.5: {task: walker2d-forward, odrl: walker2d-friction-0.5, min: 10.079455055289959, max: 4229.348}
+  walker2d-kinematic-medium: {task: walker2d-forward, odrl: walker2d-kinematic-footjnt-medium, min: 10.079455055289959, max: 4592.3}
+  walker2d-morph-medium: {task: walker2d-forward, odrl: walker2d-morph-torso-medium, min: 10.079455055289959, max: 4592.3}

@@ -3,10 +3,10 @@
 id: odrl-halfcheetah-gravity-replay
 title: "ODRL gravity shift: halfcheetah-v5/halfcheetah-forward medium-replay -> halfcheetah-gravity-0.5"
 description: >
-  HalfCheetah under ODRL's gravity scaled x0.5 (ODRL gravity_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: `medium-replay`, the replay buffer of the training that made the medium policy (export-replay of runs/sources/halfcheetah-v5): how the source's quality moves the result. Scores on ODRL's scale (cards/odrl-references.yaml).
+  HalfCheetah under ODRL's gravity scaled x0.5 (ODRL gravity_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: `medium-replay`, the replay buffer of a source SAC trained until it scored 33 with four target steps per update (export-replay of runs/sources/halfcheetah-v5-utd0.25: 120k transitions; the `medium` dataset comes from runs/sources/halfcheetah-v5, one step per update): how the source's quality moves the result. Scores on ODRL's scale (cards/odrl-references.yaml).
 algorithm: single
 sources:
-  - {robot: halfcheetah-v5, task: halfcheetah-forward, policy: "replay:runs/sources/halfcheetah-v5", dataset: halfcheetah-medium-replay}  # every step of the source SAC's training
+  - {robot: halfcheetah-v5, task: halfcheetah-forward, policy: "replay:runs/sources/halfcheetah-v5-utd0.25", dataset: halfcheetah-medium-replay}  # every step of the source SAC's training
 targets:
   - {robot: halfcheetah-gravity-0.5, task: halfcheetah-forward}
 budgets:

@@ -3,7 +3,7 @@
 id: odrl-hopper-gravity-replay
 title: "ODRL gravity shift: hopper-v5/hopper-forward medium-replay -> hopper-gravity-0.5"
 description: >
-  Hopper under ODRL's gravity scaled x0.5 (ODRL gravity_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: `medium-replay`, the replay buffer of the training that made the medium policy (export-replay of runs/sources/hopper-v5): how the source's quality moves the result. Scores on ODRL's scale (cards/odrl-references.yaml).
+  Hopper under ODRL's gravity scaled x0.5 (ODRL gravity_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: `medium-replay`, the replay buffer of a source SAC trained until it scored 33 with two target steps per update (export-replay of runs/sources/hopper-v5-utd0.5: 200k transitions; the `medium` dataset comes from runs/sources/hopper-v5, one step per update): how the source's quality moves the result. Scores on ODRL's scale (cards/odrl-references.yaml).
 algorithm: single
 sources:
   - {robot: hopper-v5, task: hopper-forward, policy: "replay:runs/sources/hopper-v5-utd0.5", dataset: hopper-medium-replay}  # every step of the source SAC's training

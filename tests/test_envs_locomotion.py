@@ -39,7 +39,7 @@ UNSHIFTED = {"HalfCheetah-v5": ("halfcheetah-v5", "halfcheetah-forward"),
              "Hopper-v5": ("hopper-v5", "hopper-forward"),
              "Walker2d-v5": ("walker2d-v5", "walker2d-forward"),
              "Ant-v5": ("ant-v5", "ant-forward")}
-ODRL_MEDIUM = [f"{r}-{s}" for r in ("halfcheetah", "hopper")
+ODRL_MEDIUM = [f"{r}-{s}" for r in ("halfcheetah", "hopper", "walker2d")
                for s in ("gravity-0.5", "friction-0.5", "kinematic-medium", "morph-medium")]
 
 
@@ -137,7 +137,8 @@ def test_unshifted_card_compiles_to_gymnasiums_model(base, gym_make):
 
 def test_gravity_shift():
     for name, base in (("halfcheetah-gravity-0.5", "HalfCheetah-v5"),
-                       ("hopper-gravity-0.5", "Hopper-v5")):
+                       ("hopper-gravity-0.5", "Hopper-v5"),
+                       ("walker2d-gravity-0.5", "Walker2d-v5")):
         model = build_locomotion_model(load_robot(name))
         np.testing.assert_array_equal(model.opt.gravity, [0.0, 0.0, -4.905])
         assert _changed(model, base) == {"opt.gravity"}
@@ -156,6 +157,13 @@ def test_friction_shift_matches_odrl():
     assert slide == {"floor": 1.0, "torso_geom": 0.45, "thigh_geom": 0.45, "leg_geom": 0.45,
                      "foot_geom": 1.0}  # hopper_friction_0.5.xml
     assert _changed(hopper, "Hopper-v5") == {"geom_friction"}
+    walker = build_locomotion_model(load_robot("walker2d-friction-0.5"))
+    slide = {walker.geom(i).name: walker.geom_friction[i, 0] for i in range(walker.ngeom)}
+    assert slide == {"floor": 0.35, "torso_geom": 0.45, "thigh_geom": 0.45, "leg_geom": 0.45,
+                     "foot_geom": 0.95, "thigh_left_geom": 0.45, "leg_left_geom": 0.45,
+                     "foot_left_geom": 0.95}  # walker2d_friction_0.5.xml on v5's 1.9 feet
+    np.testing.assert_array_equal(walker.geom_friction[:, 1:], 0.05)
+    assert _changed(walker, "Walker2d-v5") == {"geom_friction"}
 
 
 def test_kinematic_shift_matches_odrl():
@@ -169,6 +177,10 @@ def test_kinematic_shift_matches_odrl():
     others = [j for j in range(hopper.njnt) if hopper.joint(j).name != "leg_joint"]
     np.testing.assert_array_equal(hopper.jnt_range[others], ref.jnt_range[others])
     assert _changed(hopper, "Hopper-v5") == {"jnt_range"}
+    walker = build_locomotion_model(load_robot("walker2d-kinematic-medium"))
+    for joint in ("foot_joint", "foot_left_joint"):  # walker2d_kinematic_footjnt_medium.xml
+        np.testing.assert_allclose(np.degrees(walker.joint(joint).range), [-22.5, 22.5])
+    assert _changed(walker, "Walker2d-v5") == {"jnt_range"}
 
 
 def _ends(model: mujoco.MjModel, geom: str) -> np.ndarray:
@@ -194,6 +206,10 @@ def test_morph_shift_matches_odrl():
     hopper = build_locomotion_model(load_robot("hopper-morph-medium"))
     z = sorted(_ends(hopper, "torso_geom")[[2, 5]])
     np.testing.assert_allclose(z + [hopper.geom("torso_geom").size[0]], [1.05, 1.69, 0.1])
+    walker = build_locomotion_model(load_robot("walker2d-morph-medium"))
+    z = sorted(_ends(walker, "torso_geom")[[2, 5]])  # walker2d_morph_torso_medium.xml
+    np.testing.assert_allclose(z + [walker.geom("torso_geom").size[0]], [1.05, 1.69, 0.1])
+    assert {"geom_size", "body_mass"} <= _changed(walker, "Walker2d-v5") <= GEOMETRY
     foot = build_locomotion_model(_card("Hopper-v5", geom_size_scale={"foot": 0.6}))
     ends = _ends(foot, "foot_geom")  # hopper_morph_foot_medium.xml: -0.078 .. 0.156, r 0.036
     np.testing.assert_allclose(sorted(ends[[0, 3]]) + [ends[2], ends[6]],
