@@ -198,6 +198,13 @@ class MultiTransferRun(Run):
             self.agent.set_observation_stats(*stats)
         self.updates, self.wall_s = 0, 0.0
         self.start_updates = start_updates(config)
+        self._build_grid(d11, sac_config, stats)
+        self.world_metrics: dict[str, dict[str, torch.Tensor]] = {}
+
+    def _build_grid(self, d11: SourceData, sac_config: SACConfig,
+                    stats: tuple[torch.Tensor, torch.Tensor] | None) -> None:
+        """The four worlds, their neighbours and the shared compensation of each transfer."""
+        config, seed = self.config, self.seed
         d22 = load_one_source(config, config.source[1], self.device)
         r1, t1, r2, t2 = d11.robot, d11.task, d22.robot, d22.task
         if r1 == r2 or t1 == t2:
@@ -245,7 +252,6 @@ class MultiTransferRun(Run):
                 w.task_neighbour, name, "task", self.task_comp)
             self.transfers[(w.dynamics_neighbour, name)] = Transfer(
                 w.dynamics_neighbour, name, "dynamics", self.dynamics)
-        self.world_metrics: dict[str, dict[str, torch.Tensor]] = {}
 
     # -- target steps and the shared classifiers --------------------------------------------
     def _take_world_step(self, world: GridWorld) -> None:
