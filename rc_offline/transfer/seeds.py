@@ -2,7 +2,7 @@
 
 A SAC update of these small networks is mostly per-operation overhead (issue 15): K seeds'
 updates as one stacked update (:class:`~rc_offline.agents.sac.SAC` with ``seeds=K``) pay it
-once. Everything else stays per seed: each seed keeps its own :class:`TransferRun` (target
+once. Everything else stays per seed: each seed keeps its own run (:class:`~.loop.Run`: target
 world and exact budget, buffers, classifiers, evaluation, run directory, checkpoint), and
 only the learning requests of the K runs meet in one stacked update.
 
@@ -18,7 +18,7 @@ only the learning requests of the K runs meet in one stacked update.
   and the shared classifiers).
 - :class:`~rc_offline.agents.sac.SeedMember` (and ``ClassifierMember``,
   ``RewardModelMember``): one seed's view of a stack, with the single-seed interface.
-- :func:`lockstep` drives the K runs' step generators (``TransferRun.step_requests``): each
+- :func:`lockstep` drives the K runs' step generators (``Run.step_requests``): each
   yields ``(member, input)`` when it needs an update and gets that member's metrics back;
   the stack's ``update_seeds`` answers the K requests at once.
 """
