@@ -82,7 +82,10 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
     (src,) = loaded.recipe.sources
     assert src.robot == f"{robot}-v5" and src.name == f"{robot}-medium" + (
         "-replay" if kind.endswith("replay") else "")
-    assert src.run_policy == f"runs/sources/{robot}-v5"
+    # medium-replay: the buffer of a training with more target steps per update (>= 100k)
+    replay_run = {"halfcheetah": "halfcheetah-v5-utd0.25", "hopper": "hopper-v5-utd0.5"}
+    assert src.run_policy == "runs/sources/" + (
+        replay_run[robot] if kind.endswith("replay") else f"{robot}-v5")
     config = loaded.configs["low_r_algo"]
     shift = ODRL_SHIFTS.get(kind.removesuffix("-replay"), "gravity-0.5")
     assert config.robot == (f"{robot}-v5" if kind == "task" else f"{robot}-{shift}")
