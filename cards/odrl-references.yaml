@@ -23,3 +23,5 @@ worlds:
   walker2d-friction-0.5: {task: walker2d-forward, odrl: walker2d-friction-0.5, min: 10.079455055289959, max: 4229.348}
   walker2d-kinematic-medium: {task: walker2d-forward, odrl: walker2d-kinematic-footjnt-medium, min: 10.079455055289959, max: 4592.3}
   walker2d-morph-medium: {task: walker2d-forward, odrl: walker2d-morph-torso-medium, min: 10.079455055289959, max: 4592.3}
+  ant-gravity-0.5: {task: ant-forward, odrl: ant-gravity-0.5, min: -325.6, max: 4317.065}
+  ant-friction-0.5: {task: ant-forward, odrl: ant-friction-0.5, min: -325.6, max: 8301.338}

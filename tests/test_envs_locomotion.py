@@ -40,7 +40,8 @@ UNSHIFTED = {"HalfCheetah-v5": ("halfcheetah-v5", "halfcheetah-forward"),
              "Walker2d-v5": ("walker2d-v5", "walker2d-forward"),
              "Ant-v5": ("ant-v5", "ant-forward")}
 ODRL_MEDIUM = [f"{r}-{s}" for r in ("halfcheetah", "hopper", "walker2d")
-               for s in ("gravity-0.5", "friction-0.5", "kinematic-medium", "morph-medium")]
+               for s in ("gravity-0.5", "friction-0.5", "kinematic-medium", "morph-medium")] + [
+    "ant-gravity-0.5", "ant-friction-0.5"]  # ODRL's ant kinematic and morph levels: not built
 
 
 @pytest.fixture
@@ -138,7 +139,7 @@ def test_unshifted_card_compiles_to_gymnasiums_model(base, gym_make):
 def test_gravity_shift():
     for name, base in (("halfcheetah-gravity-0.5", "HalfCheetah-v5"),
                        ("hopper-gravity-0.5", "Hopper-v5"),
-                       ("walker2d-gravity-0.5", "Walker2d-v5")):
+                       ("walker2d-gravity-0.5", "Walker2d-v5"), ("ant-gravity-0.5", "Ant-v5")):
         model = build_locomotion_model(load_robot(name))
         np.testing.assert_array_equal(model.opt.gravity, [0.0, 0.0, -4.905])
         assert _changed(model, base) == {"opt.gravity"}
@@ -164,6 +165,9 @@ def test_friction_shift_matches_odrl():
                      "foot_left_geom": 0.95}  # walker2d_friction_0.5.xml on v5's 1.9 feet
     np.testing.assert_array_equal(walker.geom_friction[:, 1:], 0.05)
     assert _changed(walker, "Walker2d-v5") == {"geom_friction"}
+    ant = build_locomotion_model(load_robot("ant-friction-0.5"))  # ant_friction_0.5.xml
+    np.testing.assert_array_equal(ant.geom_friction, np.tile([0.5, 0.25, 0.25], (ant.ngeom, 1)))
+    assert _changed(ant, "Ant-v5") == {"geom_friction"}
 
 
 def test_kinematic_shift_matches_odrl():
