@@ -47,10 +47,10 @@ from rc_offline.transfer.loop import Run, resolve_device
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import SeedSlot, StepRequests
 from rc_offline.transfer.single import (
-    TargetBuffer,
     TransferRun,
     dynamics_weight,
     make_classifiers,
+    new_learner,
     refuse_non_reacher,
 )
 from rc_offline.transfer.sources import SourceData, load_sources
@@ -157,6 +157,12 @@ class CoTrainedDynamics:
                 {k[n:]: v for k, v in state.items() if k.startswith(name + ".")})
 
 
+def _of_single(name: str) -> property:
+    """An attribute of Algorithm 2's Algorithm-1 part, read and written through."""
+    return property(lambda self: getattr(self.single, name),
+                    lambda self, value: setattr(self.single, name, value))
+
+
 class CoTrainRun(Run):
     """One Algorithm-2 run: Algorithm 1's run for pi_target (``self.single``, with R1's
     dataset as its source and R2's own data in its target buffer) composed with pi_source,
@@ -196,7 +202,7 @@ class CoTrainRun(Run):
         self.n_prior = 0 if prior is None else len(prior)
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
                                init_alpha=config.init_alpha)
-        self.source_agent = one.new_agent(sac_config)
+        self.source_agent = new_learner(self.ctx, one.layout, sac_config, one.observation_stats)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
         if one.classifiers is not None:  # theta_st and theta_ts: Algorithm 1 steps both
             one.classifiers = CoTrainedDynamics(
@@ -208,25 +214,10 @@ class CoTrainRun(Run):
                                       config.eval_episodes)
         self.mixing = False
 
-    @property
-    def updates(self) -> int:
-        return self.single.updates
-
-    @updates.setter
-    def updates(self, value: int) -> None:
-        self.single.updates = value
-
-    @property
-    def wall_s(self) -> float:
-        return self.single.wall_s
-
-    @wall_s.setter
-    def wall_s(self, value: float) -> None:
-        self.single.wall_s = value
-
-    @property
-    def target_buffer(self) -> TargetBuffer:
-        return self.single.target_buffer
+    # the Algorithm-1 part counts the updates and the wall time, and holds the target buffer
+    updates = _of_single("updates")
+    wall_s = _of_single("wall_s")
+    target_buffer = _of_single("target_buffer")
 
     @staticmethod
     def _load_prior(config: TransferConfig, robot, task, device) -> SourceData | None:

@@ -190,12 +190,10 @@ class MultiTransferRun(Run):
         self.target_buffer = TargetBuffer(max(config.budget, 1), self.layout, self.device)
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
                                init_alpha=config.init_alpha)
-        self.agent = new_learner(self.ctx, self.layout, sac_config, None)
         relabels = (active_compensation(config, d11).task and config.goal_relabel
                     and relabels_goals(self.task))
         stats = observation_stats(self.ctx, d11, self.task if relabels else None)
-        if stats is not None:
-            self.agent.set_observation_stats(*stats)
+        self.agent = new_learner(self.ctx, self.layout, sac_config, stats)
         self.updates, self.wall_s = 0, 0.0
         self.start_updates = start_updates(config)
         self._build_grid(d11, sac_config, stats)

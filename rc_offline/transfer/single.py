@@ -275,11 +275,10 @@ class TransferRun(Run):
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer.holding(prior, budget, self.layout, self.device)
-        self.agent = new_learner(self.ctx, self.layout, self.sac_config(), None)
+        # the statistics draw from the run's generator, the learner's weights from torch's
         self.observation_stats = observation_stats(
             self.ctx, self.source, self.task if self.comp.task and self.relabels else None)
-        if self.observation_stats is not None:
-            self.agent.set_observation_stats(*self.observation_stats)
+        self.agent = new_learner(self.ctx, self.layout, self.sac_config(), self.observation_stats)
         self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
                             if self.comp.dynamics and config.compensation != "model" else None)
         self.reward_model = self._make_reward_model() if self.comp.task and (
@@ -324,11 +323,6 @@ class TransferRun(Run):
         return online_source(self.source, goal_task, n, self.seed), every
 
     # -- set-up -----------------------------------------------------------------------------
-    def new_agent(self, config: SACConfig) -> SeedMember:
-        """Another learner of this run (Algorithm 2's source learner), drawn from the RNG
-        now, with the run's observation statistics."""
-        return new_learner(self.ctx, self.layout, config, self.observation_stats)
-
     def sac_config(self) -> SACConfig:
         """The learner's settings: BC on the recorded goals, advantage-weighted BC on the
         relabelled ones (their actions were taken for another goal)."""
@@ -341,13 +335,6 @@ class TransferRun(Run):
         awbc = (relabels and cfg.relabel_mode == "goal") or self.source_actions_for_other_task
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
-
-    def _relabel(self, obs: torch.Tensor, next_obs: torch.Tensor | None,
-                 k: int) -> tuple[torch.Tensor, torch.Tensor | None]:
-        return relabel(self.ctx, self.task, obs, next_obs, k)
-
-    def dynamics_weight(self, agent: SeedMember) -> torch.Tensor | float:
-        return dynamics_weight(self.config, agent)
 
     def _make_feasibility_check(self):
         """Source transitions replayed in the target simulator (their true dynamics gap), to
@@ -446,7 +433,8 @@ class TransferRun(Run):
         def source_states(n: int) -> torch.Tensor:
             obs = src.obs[src.indices(n, self.generator)].clone()
             if self.comp.task and self.relabels:  # start where the learner's source rows are
-                obs = self._relabel(obs, None, round(n * self.config.relabel_fraction))[0]
+                obs = relabel(self.ctx, self.task, obs, None,
+                              round(n * self.config.relabel_fraction))[0]
             return obs
 
         def act(obs: torch.Tensor) -> torch.Tensor:
@@ -522,7 +510,7 @@ class TransferRun(Run):
         if self.comp.task:
             if self.relabels:
                 k = round(n * self.config.relabel_fraction)  # the first k samples
-                obs, next_obs = self._relabel(obs.clone(), next_obs.clone(), k)
+                obs, next_obs = relabel(self.ctx, self.task, obs.clone(), next_obs.clone(), k)
                 if self.config.relabel_mode == "goal":  # recorded actions were for other goals
                     bc_mask[:k] = 0.0
             r_tgt = self._source_target_reward(obs, action, next_obs, idx, reward)
@@ -542,7 +530,7 @@ class TransferRun(Run):
                 bc_mask = bc_mask * delta_dyn.clamp(max=0.0).exp()
             if self.config.delta_r_center:
                 delta_dyn = delta_dyn - delta_dyn.mean()
-            reward = reward + self.dynamics_weight(self.agent) * delta_dyn
+            reward = reward + dynamics_weight(self.config, self.agent) * delta_dyn
             stats["delta_r_dynamics"] = dyn_stats["delta_r_dyn_mean"]
             if self.config.delta_r_clip:
                 stats["delta_r_clipped"] = dyn_stats["clip_fraction"]
