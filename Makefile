@@ -24,14 +24,24 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/rc-offline transfer --budget 1k --out runs/demo --overwrite
 
+# The suite runs on pytest-xdist workers, one per core that other work leaves free (two on an
+# idle two-core machine; none, i.e. in this process, beside busy neighbours, where a second
+# worker only adds its imports); PYTEST_WORKERS=2 or 0 decides instead. Each test module is
+# one unit of work, so its module-scoped fixtures (and the Ray tests' one cluster) are built
+# once; the Ray tests' module, the longest, is handed out first (tests/conftest.py).
+PYTEST_WORKERS ?= auto
+PARALLEL := -n $(PYTEST_WORKERS) --dist loadfile
+
 # The tests marked bitexact compare the bits of two computations made in one process; they
 # run once more under another CPU kernel family (MKL's compatible path, ATen's scalar kernels),
 # so a test whose equality holds only for this CPU's SIMD kernels fails here, not on a user's.
+# (A handful of tests: in this process, where workers would cost more than they save; one of
+# them checks that torch took the kernel family asked for.)
 BITEXACT_KERNELS := MKL_CBWR=COMPATIBLE ATEN_CPU_CAPABILITY=default
 
 test: $(STAMP)
 	$(BIN)/ruff check rc_offline tests benchmarks
-	$(BIN)/python -m pytest tests -q -p no:cacheprovider --durations=10
+	$(BIN)/python -m pytest tests -q -p no:cacheprovider --durations=10 $(PARALLEL)
 	$(BITEXACT_KERNELS) $(BIN)/python -m pytest tests -q -p no:cacheprovider -m bitexact
 
 # On demand, not in `make test`: every fuzz target with hypothesis's "long" profile (1000

@@ -23,7 +23,7 @@ process); ``--glibc-defaults`` leaves glibc's malloc as it is, for the compariso
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
 
-``--seeds 1 2 5 10`` adds the seed axis (issue 15): a learner holding K seeds as stacked
+``--seeds 1 2 5 10`` adds the seed axis: a learner holding K seeds as stacked
 parameters, each seed sampling its own batch, timed in the same rounds. Its rows give the
 per-seed updates/s (K x the stacked updates/s), the ratio to SB3 in the same round and the
 share of the fp32 FLOP limit: a matmul microbenchmark (256x256 by 256x256, the layer size)

@@ -1,4 +1,4 @@
-"""End to end, the seed axis (issue 15): ``rc-offline run`` of one variant's seeds in one
+"""End to end, the seed axis: ``rc-offline run`` of one variant's seeds in one
 process against one process per seed, one after the other, side by side in one invocation.
 
 Each setting runs the same recipe variant and seeds into its own fresh runs folder with

@@ -1,4 +1,4 @@
-"""Acceptance of Algorithm 1 (issue 4): V1 (dynamics), V3 (task), V5a (both), budget 1k.
+"""Acceptance of Algorithm 1: V1 (dynamics), V3 (task), V5a (both), budget 1k.
 
 Runs the recipes' variants over several seeds through ``rc-offline run`` (resumable, one
 process per run, one torch thread each), then writes the report (figures + results.md) and

@@ -3,8 +3,8 @@
 For arm1 variants (a card field swept over values), prints the target world's references
 (its 100-point return: model-based expert or stored reference; random; zero torque) and the
 normalised score there of arm1's own model-based expert (a proxy of the source behaviour
-policy) and, with ``--source-run``, of a trained source policy evaluated zero-shot. Issue 11
-asks for gaps where the zero-shot source policy scores at most 70.
+policy) and, with ``--source-run``, of a trained source policy evaluated zero-shot. The
+dynamics-gap study wants gaps where the zero-shot source policy scores at most 70.
 
     .venv/bin/python benchmarks/dynamics_gaps.py [--task euclid] [--source-run RUN ...]
         [--sweep joint_range=0.0:2.9,-0.3:2.9 payload_mass=1,2,5 joint_friction=0.3,0.4
@@ -61,7 +61,7 @@ def main() -> None:
                         help="normalise by this world's references (e.g. arm1: the gap's cost "
                              "against the unobstructed arm) instead of each candidate's own")
     args = parser.parse_args()
-    from rc_offline.transfer.single import load_policy
+    from rc_offline.transfer.rundir import load_policy
 
     task = load_task(args.task)
     proxy = make_policy("expert", "arm1", task)

@@ -38,7 +38,7 @@ def main() -> None:
     worlds = read_yaml(ODRL_REFERENCES_FILE)["worlds"]
     agent = robot_base = None
     if args.policy is not None:
-        from rc_offline.transfer.single import load_policy
+        from rc_offline.transfer.rundir import load_policy
 
         agent = load_policy(args.policy)
         robot_base = load_robot(read_yaml(args.policy / "config.yaml")["robot"]).base

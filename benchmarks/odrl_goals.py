@@ -79,7 +79,7 @@ def cell(summaries: list[dict]) -> str:
 def zero_shot_return(recipe: str) -> float:
     """The source policy's mean return, deterministic, on the recipe's evaluation set."""
     from rc_offline.envs.evaluation import ActorPolicy, evaluate
-    from rc_offline.transfer.single import load_policy
+    from rc_offline.transfer.rundir import load_policy
 
     loaded = load_recipe(recipe)
     config = loaded.configs["low_r_algo"]

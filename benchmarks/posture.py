@@ -17,7 +17,7 @@ from rc_offline.cards import load_robot, load_task
 from rc_offline.config import read_yaml
 from rc_offline.envs.evaluation import EVAL_SEED
 from rc_offline.envs.family import make_world
-from rc_offline.transfer.single import load_policy
+from rc_offline.transfer.rundir import load_policy
 
 PITCH = 1  # observation index of the torso's pitch (rooty) in HalfCheetah, Hopper, Walker2d
 

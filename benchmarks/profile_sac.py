@@ -15,7 +15,7 @@ forward and backward, bias gradients, the fused Adam steps, Polyak averaging) an
 cost of an update (the same update on 8-wide layers and 8 samples, less those 8-wide
 kernels' own times, which hold their dispatch already). Their sum is the fastest
 update these kernels allow, given as a share of the core's fp32 limit: the ceiling of the
-issue-15 target on this machine.
+seed axis's target on this machine.
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ def main() -> None:
                         help="variant directories under ROOT (default: all)")
     parser.add_argument("--margin", type=float, default=1.0)
     args = parser.parse_args()
-    from rc_offline.transfer.single import load_policy
+    from rc_offline.transfer.rundir import load_policy
 
     robot, task = load_robot(args.robot), load_task(args.task)
     refs = references(robot, task)

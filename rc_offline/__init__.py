@@ -1,10 +1,11 @@
 """rc-offline: transfer robot policies across robots and tasks by reward compensation.
 
-Importing the package registers its Gymnasium ids (``rc_offline/Reacher-v0``), as Gymnasium
-plugin packages do, without importing Gymnasium itself: ``import gymnasium`` costs ~0.2 s,
-which the CLI's start-up (``rc-offline --help``, ~0.1 s) must not pay. If Gymnasium is
-already imported the ids are registered now; otherwise a one-shot import hook registers them
-right after Gymnasium's own import finishes, and then removes itself.
+Importing the package registers its Gymnasium ids (``rc_offline/World-v0`` for any world,
+``rc_offline/Reacher-v0``, one per shipped robot card: :mod:`rc_offline.envs.ids`), as
+Gymnasium plugin packages do, without importing Gymnasium itself: ``import gymnasium``
+costs ~0.2 s, which the CLI's start-up (``rc-offline --help``, ~0.1 s) must not pay. If
+Gymnasium is already imported the ids are registered now; otherwise a one-shot import hook
+registers them right after Gymnasium's own import finishes, and then removes itself.
 """
 
 from __future__ import annotations
@@ -23,18 +24,22 @@ try:
 except PackageNotFoundError:  # running from a source tree without install
     __version__ = "0.0.0+local"
 
-# Gymnasium id -> entry point (the world module is imported only by gymnasium.make)
-ENV_IDS = {"rc_offline/Reacher-v0": "rc_offline.envs.world:ReacherWorld"}
+# The ids of any world -> entry point (the world module is imported only by gymnasium.make);
+# rc_offline.envs.ids adds one id per shipped robot card
+ENV_IDS = {"rc_offline/Reacher-v0": "rc_offline.envs.world:ReacherWorld",
+           "rc_offline/World-v0": "rc_offline.envs.ids:make_world_env"}
 
 
 def register_envs() -> None:
     """Register rc-offline's Gymnasium ids (idempotent); imports Gymnasium."""
     import gymnasium as gym
 
-    for env_id, entry_point in ENV_IDS.items():
-        if env_id not in gym.registry:
-            # gymnasium.make("rc_offline/Reacher-v0", robot="arm2", task="manhattan")
-            gym.register(env_id, entry_point=entry_point)
+    from rc_offline.envs.ids import world_ids  # reads card files; no MuJoCo, no YAML parser
+
+    for world in world_ids(ENV_IDS):
+        if world.id not in gym.registry:
+            # gymnasium.make("rc_offline/World-v0", robot="arm2", task="manhattan")
+            gym.register(world.id, **world.register_kwargs())
 
 
 class _RegisterAfterGymnasium:

@@ -9,6 +9,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from rc_offline.base_models import BASE_MODELS
 from rc_offline.config import from_mapping, read_yaml, spec, to_mapping
 from rc_offline.errors import RcOfflineError, suggest
 
@@ -138,15 +139,7 @@ class TaskCard:
 
 
 # -- Gymnasium MuJoCo locomotion robots and their tasks ----------------------------------------
-# The base models a base-model robot card may name, with the file each loads from the
-# installed gymnasium package (gymnasium/envs/mujoco/assets/), the one its v5 env loads.
-BASE_MODELS: dict[str, str] = {
-    "HalfCheetah-v5": "half_cheetah.xml",
-    "Hopper-v5": "hopper.xml",
-    "Walker2d-v5": "walker2d_v5.xml",
-    "Ant-v5": "ant.xml",
-}
-
+# (the bases a card may name and their XML: rc_offline.base_models.BASE_MODELS)
 # Gymnasium 1.x v5 reward weights of each base (the constructor defaults of
 # gymnasium/envs/mujoco/*_v5.py): what a locomotion task card leaves unset comes from here.
 V5_REWARD_WEIGHTS: dict[str, dict[str, float]] = {
@@ -268,9 +261,9 @@ class BaseModelCard:
             if isinstance(value, tuple) and len(value) != 2:
                 raise ValueError(f"field 'geom_size_scale': {key!r} must be one factor or "
                                  f"[length, radius], got {list(value)}")
-        from rc_offline.envs.locomotion.model import check_card  # mujoco, on demand
+        from rc_offline.base_models.mjspec import check_card  # MuJoCo, on demand
 
-        check_card(self)  # names, start poses, and that the shifted model compiles
+        check_card(self)  # names, start poses, limbs: against the base model's XML
 
 
 @dataclasses.dataclass(frozen=True)

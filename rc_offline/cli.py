@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "rc_offline.data.commands",
     "rc_offline.transfer.commands",
     "rc_offline.experiments.commands",
+    "rc_offline.envs.commands",
 )
 
 

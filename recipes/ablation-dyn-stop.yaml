@@ -1,4 +1,4 @@
-# ablation-dyn-stop: the learner and estimator changes tried on dyn-stop, each alone (issue 11)
+# ablation-dyn-stop: the learner and estimator changes tried on dyn-stop, each alone
 # Run: .venv/bin/python benchmarks/bench_transfer.py --recipes ablation-dyn-stop --seeds 1 --updates 5000
 id: ablation-dyn-stop
 title: "Ablations on dyn-stop: arm1/euclid (mostly the infeasible elbow branch) -> arm1-stop/euclid"

@@ -3,7 +3,7 @@
 id: budget-v5a
 title: "Budget curve: V5a (arm1/euclid -> arm2/manhattan, both gaps)"
 description: >
-  Final score against the target budget (issue 11, section 4): compensated transfer with and
+  Final score against the target budget: compensated transfer with and
   without delta_r_dynamics at 0 (task compensation only, no classifiers), 50, 100, 250, 1000 and
   10000 target steps, next to target-only SAC and the zero-shot source policy. Where the
   dynamics term does its work, the curve with it rises with the budget.

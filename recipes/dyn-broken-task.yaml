@@ -3,7 +3,7 @@
 id: dyn-broken-task
 title: "Dynamics gap (broken) and task gap: arm1/euclid -> arm1-broken/manhattan"
 description: >
-  Source arm1 on Task 1 (euclid); target arm1-broken on Task 2 (manhattan). The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive); its zero-shot source policy still scores about 81, so the gap is mild in score terms (issue 11). The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3), which lift dyn-broken from 84.6 to 91.7 (docs/RESULTS.md). Both delta_r_dynamics and delta_r_task are active.
+  Source arm1 on Task 1 (euclid); target arm1-broken on Task 2 (manhattan). The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive); its zero-shot source policy still scores about 81, so the gap is mild in score terms. The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3), which lift dyn-broken from 84.6 to 91.7 (docs/RESULTS.md). Both delta_r_dynamics and delta_r_task are active.
 algorithm: single
 sources:
   - {robot: arm1, task: euclid, policy: mixed, episodes: 1000, seed: 0}

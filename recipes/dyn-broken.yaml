@@ -3,7 +3,7 @@
 id: dyn-broken
 title: "Dynamics gap (broken): arm1/euclid -> arm1-broken/euclid"
 description: >
-  Source arm1 on Task 1 (euclid); target arm1-broken on the same task. The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive); its zero-shot source policy still scores about 81, so the gap is mild in score terms (issue 11). The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3), which lift dyn-broken from 84.6 to 91.7 (docs/RESULTS.md). Only delta_r_dynamics is active.
+  Source arm1 on Task 1 (euclid); target arm1-broken on the same task. The robot gap is DARC's broken reacher: the target arm's base motor has no effect (the base joint is passive); its zero-shot source policy still scores about 81, so the gap is mild in score terms. The compensated variants use dyn-stop's learner settings (feasibility-weighted behaviour cloning, classifier input noise 0.3), which lift dyn-broken from 84.6 to 91.7 (docs/RESULTS.md). Only delta_r_dynamics is active.
 algorithm: single
 sources:
   - {robot: arm1, task: euclid, policy: mixed, episodes: 1000, seed: 0}

@@ -3,7 +3,7 @@
 id: dyn-friction-task
 title: "Dynamics gap (friction) and task gap: arm1/euclid -> arm1-friction/manhattan"
 description: >
-  Source arm1 on Task 1 (euclid); target arm1-friction on Task 2 (manhattan). The robot gap is a worn gearbox: dry friction of 0.4 N m on both joints, 80% of the motors' torque, chosen by measurement so that the zero-shot source policy loses clearly (issue 11). Both delta_r_dynamics and delta_r_task are active.
+  Source arm1 on Task 1 (euclid); target arm1-friction on Task 2 (manhattan). The robot gap is a worn gearbox: dry friction of 0.4 N m on both joints, 80% of the motors' torque, chosen by measurement so that the zero-shot source policy loses clearly. Both delta_r_dynamics and delta_r_task are active.
 algorithm: single
 sources:
   - {robot: arm1, task: euclid, policy: mixed, episodes: 1000, seed: 0}

@@ -3,7 +3,7 @@
 id: dyn-friction
 title: "Dynamics gap (friction): arm1/euclid -> arm1-friction/euclid"
 description: >
-  Source arm1 on Task 1 (euclid); target arm1-friction on the same task. The robot gap is a worn gearbox: dry friction of 0.4 N m on both joints, 80% of the motors' torque, chosen by measurement so that the zero-shot source policy loses clearly (issue 11). Only delta_r_dynamics is active.
+  Source arm1 on Task 1 (euclid); target arm1-friction on the same task. The robot gap is a worn gearbox: dry friction of 0.4 N m on both joints, 80% of the motors' torque, chosen by measurement so that the zero-shot source policy loses clearly. Only delta_r_dynamics is active.
 algorithm: single
 sources:
   - {robot: arm1, task: euclid, policy: mixed, episodes: 1000, seed: 0}

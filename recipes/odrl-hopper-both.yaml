@@ -3,10 +3,10 @@
 id: odrl-hopper-both
 title: "Both gaps: hopper-v5/hopper-forward medium -> hopper-gravity-0.5/hopper-target-speed"
 description: >
-  Hopper under half gravity and with a second task (hopper-target-speed): Delta r_dyn and Delta r_task together. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5).
+  Hopper under half gravity and with a second task (hopper-target-speed): Delta r_dyn and Delta r_task together. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5-utd0.5).
 algorithm: single
 sources:
-  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33, sampled
+  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5-utd0.5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33 (2 target steps per update), sampled
 targets:
   - {robot: hopper-gravity-0.5, task: hopper-target-speed}
 budgets:
@@ -19,19 +19,23 @@ config:
   eval_episodes: 10
   checkpoint_every: 1000
   actor_rows: source     # target steps and model rollouts train the critics only (docs/RESULTS.md 'The field's shifts')
+  init: pretrained       # every transfer starts from the learner pretrained once on its source dataset (learners/<dataset>)
+  bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
+pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
 seeds: 3
 variants:
-  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers) + Delta r_task
-  low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
-  low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
-  low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
-  low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
-  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers) + Delta r_task
-  high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
-  high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
-  high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
-  high_r_online: {budget: high_r, source_online: true}  # DARC's setting: the source simulator stepped too
-  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
-  target_high_r: {baseline: target, budget: high_r}
-  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
-  source: {baseline: source}  # source data uncompensated, zero-shot on the target
+  low_r_algo: {budget: low_r, select_steps: 250}  # Delta r_dyn (classifiers) + Delta r_task
+  low_r_scratch: {budget: low_r, init: "", bc_weight: 2.5}  # Delta r_dyn learning the source from scratch in the run's own updates (no pretrained start, no selection)
+  low_r_no_dyn: {budget: low_r, dynamics_compensation: false, select_steps: 250}  # ablation: no dynamics compensation
+  low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
+  low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
+  high_r_algo: {budget: high_r, select_steps: 2000}  # Delta r_dyn (classifiers) + Delta r_task
+  high_r_no_dyn: {budget: high_r, dynamics_compensation: false, select_steps: 2000}  # ablation: no dynamics compensation
+  high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
+  high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
+  target: {baseline: target, budget: low_r, init: ""}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r, init: ""}
+  target_100k: {baseline: target, budget: 100000, updates: 100000, init: ""}  # the reference a user would otherwise pay for
+  source: {baseline: source, init: "", bc_weight: 2.5}  # source data uncompensated, zero-shot on the target

@@ -3,10 +3,10 @@
 id: odrl-hopper-friction
 title: "ODRL friction shift: hopper-v5/hopper-forward medium -> hopper-friction-0.5"
 description: >
-  Hopper under ODRL's friction scaled x0.5 (ODRL friction_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5). Scores on ODRL's scale (cards/odrl-references.yaml).
+  Hopper under ODRL's friction scaled x0.5 (ODRL friction_0.5), the field's off-dynamics benchmark (OffDynamicsRL/off-dynamics-rl, commit 34bba73), at its middle level; same task, so only the dynamics gap is compensated. Source: the robot's `medium` dataset (rc-offline's own SAC stopped at a third of the expert, docs/RESULTS.md 'Source policies and D4RL-style datasets'; made on demand from runs/sources/hopper-v5-utd0.5). Scores on ODRL's scale (cards/odrl-references.yaml).
 algorithm: single
 sources:
-  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33, sampled
+  - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5-utd0.5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33 (2 target steps per update), sampled
 targets:
   - {robot: hopper-friction-0.5, task: hopper-forward}
 budgets:
@@ -19,19 +19,23 @@ config:
   eval_episodes: 10
   checkpoint_every: 1000
   actor_rows: source     # target steps and model rollouts train the critics only (docs/RESULTS.md 'The field's shifts')
+  init: pretrained       # every transfer starts from the learner pretrained once on its source dataset (learners/<dataset>)
+  bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
+pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
 seeds: 3
 variants:
-  low_r_algo: {budget: low_r}  # Delta r_dyn (classifiers)
-  low_r_no_dyn: {budget: low_r, dynamics_compensation: false}  # ablation: no dynamics compensation
-  low_r_model: {budget: low_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
-  low_r_both: {budget: low_r, compensation: both}  # Delta r_dyn and the model's rollouts
-  low_r_online: {budget: low_r, source_online: true}  # DARC's setting: the source simulator stepped too
-  high_r_algo: {budget: high_r}  # Delta r_dyn (classifiers)
-  high_r_no_dyn: {budget: high_r, dynamics_compensation: false}  # ablation: no dynamics compensation
-  high_r_model: {budget: high_r, compensation: model}  # a target dynamics model's rollouts instead of Delta r_dyn
-  high_r_both: {budget: high_r, compensation: both}  # Delta r_dyn and the model's rollouts
-  high_r_online: {budget: high_r, source_online: true}  # DARC's setting: the source simulator stepped too
-  target: {baseline: target, budget: low_r}  # SAC on the target only, same budget
-  target_high_r: {baseline: target, budget: high_r}
-  target_100k: {baseline: target, budget: 100000, updates: 100000}  # the reference a user would otherwise pay for
-  source: {baseline: source}  # source data uncompensated, zero-shot on the target
+  low_r_algo: {budget: low_r, select_steps: 250}  # Delta r_dyn (classifiers)
+  low_r_scratch: {budget: low_r, init: "", bc_weight: 2.5}  # Delta r_dyn learning the source from scratch in the run's own updates (no pretrained start, no selection)
+  low_r_no_dyn: {budget: low_r, dynamics_compensation: false, select_steps: 250}  # ablation: no dynamics compensation
+  low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
+  low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
+  high_r_algo: {budget: high_r, select_steps: 2000}  # Delta r_dyn (classifiers)
+  high_r_no_dyn: {budget: high_r, dynamics_compensation: false, select_steps: 2000}  # ablation: no dynamics compensation
+  high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
+  high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
+  target: {baseline: target, budget: low_r, init: ""}  # SAC on the target only, same budget
+  target_high_r: {baseline: target, budget: high_r, init: ""}
+  target_100k: {baseline: target, budget: 100000, updates: 100000, init: ""}  # the reference a user would otherwise pay for
+  source: {baseline: source, init: "", bc_weight: 2.5}  # source data uncompensated, zero-shot on the target

@@ -4,9 +4,15 @@
 from __future__ import annotations
 
 import os
+import secrets
+import shutil
 import signal
+import socket
+import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 # A suite started in the background by a non-interactive shell (`CI=true bash .ci/run &`)
@@ -105,7 +111,8 @@ def rollout_or_random(monkeypatch):
     from rc_offline.data import commands
 
     if importlib.util.find_spec("rc_offline.envs.rollout") is None:
-        def fake(robot, task, policy, episodes, seed, batch=64, progress=None):
+        def fake(robot, task, policy, episodes, seed, batch=64, progress=None,
+                 load_run=None):
             t = random_transitions(episodes, seed, robot, task, policy=policy)
             if progress is not None:
                 progress(episodes)
@@ -155,3 +162,93 @@ def cli(tmp_path, monkeypatch, capsys):
         return line
 
     return run
+
+
+# -- one Ray cluster, and the order xdist hands modules out in ------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def ray_address():
+    """A real one-node Ray cluster with 2 CPUs, its own temp dir, one for the whole test run
+    (its tests are one module, which xdist's ``loadfile`` runs on one worker); stopped at the
+    end."""
+    temp = Path(tempfile.mkdtemp(prefix="rc-ray-"))  # short: Ray's socket paths must fit
+    port = _free_port()
+    # token authentication, as Ray sets up a cluster by default; an explicit --address
+    # uses it only with RAY_AUTH_MODE=token (docs/SCALE.md), here for the whole session
+    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
+    ray_cli = Path(sys.executable).with_name("ray")
+    proc = subprocess.Popen(
+        [str(ray_cli), "start", "--head", "--block", "--num-cpus", "2", "--port", str(port),
+         "--node-ip-address", "127.0.0.1", "--ray-client-server-port", str(_free_port()),
+         "--temp-dir", str(temp), "--include-dashboard", "false", "--disable-usage-stats"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env={**os.environ, **auth, "OMP_NUM_THREADS": "1"})
+    patch = pytest.MonkeyPatch()
+    for key, value in auth.items():
+        patch.setenv(key, value)
+    # Ray reads RAY_AUTH_MODE when it is first imported; CI installs rc-offline[ray], so a
+    # missing Ray fails here rather than skipping
+    import ray  # noqa: F401
+    output, up = [], threading.Event()
+
+    def read() -> None:  # never block on its pipe; --block prints this once the cluster is up
+        for line in proc.stdout:
+            output.append(line)
+            if "Ray runtime started" in line:
+                up.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    if not up.wait(timeout=180):  # a start that died or hangs fails here instead of waiting
+        proc.kill()
+        patch.undo()
+        shutil.rmtree(temp, ignore_errors=True)
+        pytest.fail("ray start did not come up in 180 s:\n" + "".join(output[-30:]))
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        proc.terminate()  # `ray start --block` stops its GCS, raylet and workers on SIGTERM
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        shutil.rmtree(temp, ignore_errors=True)
+        patch.undo()
+
+
+_WORKERS_WHY: list[str] = []  # why `-n auto` chose its number, for the report header
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto`` (``make test``): one worker per core that other work leaves free (at most
+    4), and none (the tests run in this process) where that is fewer than two: beside busy
+    neighbours a second worker adds its own imports and nothing else (ten modules beside two
+    busy transfers on a 2-core machine: 209 s on two workers, 176 s in one process)."""
+    from rc_offline.transfer.threads import busy_between, cores_taken, cpu_jiffies
+
+    first = cpu_jiffies()
+    time.sleep(1.0)  # what the machine's other work uses now, not a minute's load average
+    second = cpu_jiffies()
+    busy = 0.0 if first is None or second is None else busy_between(first, second)
+    free = len(os.sched_getaffinity(0)) - cores_taken(busy)
+    workers = min(free, 4) if free >= 2 else 0
+    _WORKERS_WHY.append(f"xdist workers: {workers} ({busy:.1f} cores busy with other work)")
+    return workers
+
+
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    return _WORKERS_WHY
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``make test``: ``-n auto --dist loadfile``) each module is one unit of
+    work, handed out in collection order: the module of the Ray cluster's tests, the longest,
+    comes first, so it starts at once instead of half-way. (Not ``--dist loadgroup``: xdist
+    3.8 groups by renaming node ids, which pytest 9.2 no longer reads, so its groups split.)"""
+    if hasattr(config, "workerinput"):  # a plain run keeps the collection order
+        items.sort(key=lambda item: "ray_address" not in item.fixturenames)  # stable sort

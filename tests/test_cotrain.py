@@ -82,7 +82,7 @@ def test_pi_target_starts_as_pi_source_and_mixes_every_r_co(datasets, tmp_path):
 
 def test_cotrain_end_to_end_budget_exact_and_complete_run_dir(datasets, tmp_path):
     cfg = config(datasets, explore_theta=1.0)  # R2's own data given: arm2/manhattan
-    path, summary = run_transfer(cfg, 0, tmp_path / "cot", progress=False)
+    path, summary = run_transfer(cfg, 0, tmp_path / "cot", progress=False, video=False)
     for name in ("config.yaml", "metrics.csv", "checkpoint.safetensors", "checkpoint.json",
                  "summary.json", "learning_curve.png"):
         assert (path / name).exists(), name
@@ -152,7 +152,7 @@ def interrupted_then_resumed(cfg, tmp_path, stop_at: int):
 
     from rc_offline.transfer.loop import resume_transfer, run_class
 
-    _, straight = run_transfer(cfg, 0, tmp_path / "straight", progress=False)
+    _, straight = run_transfer(cfg, 0, tmp_path / "straight", progress=False, video=False)
     cls = run_class(cfg.algorithm)
     step = cls.step_requests
 
@@ -164,10 +164,10 @@ def interrupted_then_resumed(cfg, tmp_path, stop_at: int):
     cls.step_requests = crash
     try:
         with pytest.raises(KeyboardInterrupt):
-            run_transfer(cfg, 0, tmp_path / "resumed", progress=False)
+            run_transfer(cfg, 0, tmp_path / "resumed", progress=False, video=False)
     finally:
         cls.step_requests = step
-    _, resumed = resume_transfer(tmp_path / "resumed.partial", progress=False)
+    _, resumed = resume_transfer(tmp_path / "resumed.partial", progress=False, video=False)
     drop = ["updates_per_s", "wall_s"]
     a = pd.read_csv(tmp_path / "straight" / "metrics.csv").drop(columns=drop)
     b = pd.read_csv(tmp_path / "resumed" / "metrics.csv").drop(columns=drop)

@@ -97,7 +97,7 @@ def test_foreign_dataset_is_the_source_of_a_short_transfer(reacher, tmp_path, ca
     root, _ = reacher
     before = snapshot(root)
     out = tmp_path / "run"
-    assert main(["transfer", "--source", str(root), "--source-robot", "reacher-v5",
+    assert main(["transfer", "--no-video", "--source", str(root), "--source-robot", "reacher-v5",
                  "--source-task", str(CARDS_DIR / "tasks" / "reacher-v5.yaml"),  # by path
                  "--robot", "arm2", "--task", "euclid", *TINY, "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())

@@ -139,7 +139,7 @@ _KILL_SCRIPT = textwrap.dedent("""
     from rc_offline.data import commands
     from rc_offline.cli import main
 
-    def rollout(robot, task, policy, episodes, seed, batch=64, progress=None):
+    def rollout(robot, task, policy, episodes, seed, batch=64, progress=None, load_run=None):
         return conftest.random_transitions(episodes, seed, robot, task, policy=policy)
 
     real = cs.compute_episode_stats

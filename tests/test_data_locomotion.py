@@ -299,8 +299,12 @@ def cheetah_run(tmp_path_factory):
 
 
 def test_run_policy_acts_and_a_mismatch_is_refused(cheetah_run):
-    from rc_offline.envs.policies import make_policy
+    from functools import partial
 
+    from rc_offline.envs.policies import make_policy as make_any_policy
+    from rc_offline.transfer.rundir import load_policy
+
+    make_policy = partial(make_any_policy, load_run=load_policy)  # what collect hands down
     obs = np.zeros((4, 17))
     policy = make_policy(f"run:{cheetah_run}", *CHEETAH)
     policy.reset(obs, np.random.default_rng(0))
@@ -322,6 +326,8 @@ def test_run_policy_acts_and_a_mismatch_is_refused(cheetah_run):
     with pytest.raises(RcOfflineError, match="'expert' is a reacher policy.*locomotion robot "
                        "'hopper-v5' takes random, zero, run:PATH"):
         make_policy("expert", *HOPPER)
+    with pytest.raises(RcOfflineError, match="a run's policy is not taken here"):
+        make_any_policy(f"run:{cheetah_run}", *CHEETAH)  # no loader handed down
 
 
 def collect(argv: list[str]) -> int:

@@ -1,4 +1,4 @@
-"""Issue 11: world pairs whose dynamics gap is real, their references, and the diagnostics of
+"""World pairs whose dynamics gap is real, their references, and the diagnostics of
 delta_r_dynamics (feasibility replay, held-out calibration, saturation). Real MuJoCo worlds."""
 
 from __future__ import annotations
@@ -271,8 +271,8 @@ def test_transfer_run_writes_dynamics_diagnostics(small_dataset_stop, tmp_path, 
     from rc_offline.cli import main
 
     out = tmp_path / "stop"
-    assert main(["transfer", "--source", str(small_dataset_stop), "--robot", "arm1-stop",
-                 "--task", "euclid", "--budget", "60", "--updates", "40", "--batch-size", "32",
+    assert main(["transfer", "--no-video", "--source", str(small_dataset_stop),
+                 "--robot", "arm1-stop", "--task", "euclid", "--budget", "60", "--updates", "40", "--batch-size", "32",
                  "--eval-every", "20", "--eval-episodes", "2", "--start-updates", "5",
                  "--classifier-warmup", "10", "--device", "cpu", "--quiet",
                  "--out", str(out), *flags]) == 0
@@ -297,7 +297,7 @@ def test_budget_zero_runs_task_compensation_alone(small_dataset_stop, tmp_path):
     from rc_offline.cli import main
 
     out = tmp_path / "b0"
-    assert main(["transfer", "--source", str(small_dataset_stop), "--robot", "arm1",
+    assert main(["transfer", "--no-video", "--source", str(small_dataset_stop), "--robot", "arm1",
                  "--task", "manhattan", "--budget", "0", "--no-dynamics-compensation",
                  "--updates", "20", "--batch-size", "32", "--eval-every", "10",
                  "--eval-episodes", "2", "--device", "cpu", "--quiet", "--out", str(out)]) == 0

@@ -14,8 +14,9 @@ import pytest
 import torch
 import yaml
 
+from rc_offline.base_models import BASE_MODELS
+from rc_offline.base_models.mjspec import reference_model
 from rc_offline.cards import (
-    BASE_MODELS,
     BaseModelCard,
     LocomotionTaskCard,
     card_dict,
@@ -32,7 +33,6 @@ from rc_offline.envs.locomotion import (
     build_locomotion_model,
     locomotion_reward,
 )
-from rc_offline.envs.locomotion.model import reference_model
 from rc_offline.errors import RcOfflineError
 
 UNSHIFTED = {"HalfCheetah-v5": ("halfcheetah-v5", "halfcheetah-forward"),
@@ -278,6 +278,32 @@ def _refused_in_one_line(load, path, data: dict, message: str) -> None:
         load(path)
     text = str(err.value)
     assert "\n" not in text and str(path) in text and message in text, text
+
+
+def test_a_card_check_leaves_gymnasium_registration_in_place():
+    """Checking a base-model card reads Gymnasium's XML without importing Gymnasium or
+    probing the import system, so the hook of ``import rc_offline`` still registers the
+    ids when Gymnasium is imported afterwards."""
+    import subprocess
+    import sys
+
+    code = ("import rc_offline, sys\nfrom rc_offline.cards import load_robot\n"
+            "load_robot('hopper-v5')\nassert 'gymnasium' not in sys.modules\n"
+            "import gymnasium as gym\n"
+            "assert any(k.startswith('rc_offline/') for k in gym.registry), 'not registered'\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_a_shifted_model_mujoco_refuses_is_one_line_naming_the_card():
+    """A card the checks against its base pass but MuJoCo cannot compile (a mass scaled to
+    almost nothing) is refused where the world builds it, in one line."""
+    card = _card("Hopper-v5", mass_scale=1e-20)
+    with pytest.raises(RcOfflineError) as err:
+        build_locomotion_model(card)
+    text = str(err.value)
+    assert "\n" not in text and "robot card 't'" in text and "does not compile" in text
 
 
 def test_start_pose_rule_allows_hoppers_knee_at_its_limit(tmp_path):

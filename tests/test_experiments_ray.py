@@ -12,13 +12,8 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
-import shutil
 import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -48,60 +43,6 @@ RECIPE = {
                  "eval_every": LONG_EVERY, "checkpoint_every": LONG_EVERY},
     },
 }
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="session")
-def ray_address():
-    """A real one-node Ray cluster with 2 CPUs, its own temp dir; stopped at the end."""
-    temp = Path(tempfile.mkdtemp(prefix="rc-ray-"))  # short: Ray's socket paths must fit
-    port = _free_port()
-    # token authentication, as Ray sets up a cluster by default; an explicit --address
-    # uses it only with RAY_AUTH_MODE=token (docs/SCALE.md), here for the whole session
-    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
-    ray_cli = Path(sys.executable).with_name("ray")
-    proc = subprocess.Popen(
-        [str(ray_cli), "start", "--head", "--block", "--num-cpus", "2", "--port", str(port),
-         "--node-ip-address", "127.0.0.1", "--ray-client-server-port", str(_free_port()),
-         "--temp-dir", str(temp), "--include-dashboard", "false", "--disable-usage-stats"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env={**os.environ, **auth, "OMP_NUM_THREADS": "1"})
-    patch = pytest.MonkeyPatch()
-    for key, value in auth.items():
-        patch.setenv(key, value)
-    # Ray reads RAY_AUTH_MODE when it is first imported; CI installs rc-offline[ray], so a
-    # missing Ray fails here rather than skipping
-    import ray  # noqa: F401
-    output, up = [], threading.Event()
-
-    def read() -> None:  # never block on its pipe; --block prints this once the cluster is up
-        for line in proc.stdout:
-            output.append(line)
-            if "Ray runtime started" in line:
-                up.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    if not up.wait(timeout=180):  # a start that died or hangs fails here instead of waiting
-        proc.kill()
-        patch.undo()
-        shutil.rmtree(temp, ignore_errors=True)
-        pytest.fail("ray start did not come up in 180 s:\n" + "".join(output[-30:]))
-    try:
-        yield f"127.0.0.1:{port}"
-    finally:
-        proc.terminate()  # `ray start --block` stops its GCS, raylet and workers on SIGTERM
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        shutil.rmtree(temp, ignore_errors=True)
-        patch.undo()
 
 
 @pytest.fixture(scope="module")
@@ -298,3 +239,27 @@ def test_backend_ray_without_ray_says_how_to_install(recipe, tmp_path, monkeypat
     assert _run(recipe, tmp_path, "--backend", "ray") == 2
     one_line_error(capfd.readouterr().err, "needs Ray", "pip install 'rc-offline[ray]'")
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_learner_is_pretrained_by_its_own_task_before_the_runs_that_start_from_it(
+        ray_address, tmp_path, capfd):
+    """``init: pretrained`` on Ray: the dataset's collection, then its learner's
+    pretraining, then the run that starts from it, each its own task."""
+    data = {**RECIPE, "id": "tiny-init",
+            "config": {**RECIPE["config"], "init": "pretrained"},
+            "pretrain": {"updates": 10, "eval_every": 10, "eval_episodes": 1,
+                         "score_episodes": 1, "batch_size": 32, "checkpoint_every": 10},
+            "variants": {"algo": {"budget": "low_r", "select_steps": 5}}}
+    path = tmp_path / "tiny-init.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--datasets-dir",
+                 str(tmp_path / "datasets"), "--learners-dir", str(tmp_path / "learners"),
+                 "--backend", "ray", "--address", ray_address])
+    err = capfd.readouterr().err
+    assert code == 0, err
+    learner = tmp_path / "learners" / "arm1-euclid-random-2-s1"
+    assert "pretraining " + str(learner) in err
+    summary = json.loads((tmp_path / "runs" / "tiny-init" / "algo" / "seed0" /
+                          "summary.json").read_text())
+    assert summary["init"]["learner"] == str(learner)
+    assert summary["selection"]["steps_used"] == 10

@@ -82,11 +82,17 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
     (src,) = loaded.recipe.sources
     assert src.robot == f"{robot}-v5" and src.name == f"{robot}-medium" + (
         "-replay" if kind.endswith("replay") else "")
-    # medium-replay: the buffer of a training with more target steps per update (>= 100k)
-    replay_run = {"halfcheetah": "halfcheetah-v5-utd0.25", "hopper": "hopper-v5-utd0.5"}
-    assert src.run_policy == "runs/sources/" + (
-        replay_run[robot] if kind.endswith("replay") else f"{robot}-v5")
+    # medium and medium-replay: the final policy and the buffer of one training with more
+    # target steps per update (>= 100k transitions)
+    source_run = {"halfcheetah": "halfcheetah-v5-utd0.25", "hopper": "hopper-v5-utd0.5"}
+    assert src.run_policy == "runs/sources/" + source_run[robot]
     config = loaded.configs["low_r_algo"]
+    # every transfer starts from the source dataset's pretrained learner, ending no worse
+    # than it; the baselines learn from scratch
+    assert config.init == f"learners/{src.name}" and loaded.learners[config.init]
+    assert config.select_steps == 250 and loaded.configs["high_r_algo"].select_steps == 2000
+    assert not loaded.configs["low_r_scratch"].init and not loaded.configs["target"].init
+    assert not loaded.configs["source"].init
     shift = ODRL_SHIFTS.get(kind.removesuffix("-replay"), "gravity-0.5")
     assert config.robot == (f"{robot}-v5" if kind == "task" else f"{robot}-{shift}")
     assert (config.task == f"{robot}-forward") == (kind not in ("task", "both"))

@@ -106,7 +106,7 @@ def test_batch_composition_follows_alpha(datasets, tmp_path):
 
 def test_multi_end_to_end_two_exact_budgets(datasets, tmp_path):
     cfg = config(datasets, explore_theta=1.0)
-    path, summary = run_transfer(cfg, 0, tmp_path / "multi", progress=False)
+    path, summary = run_transfer(cfg, 0, tmp_path / "multi", progress=False, video=False)
     for name in ("config.yaml", "metrics.csv", "checkpoint.safetensors", "checkpoint.json",
                  "summary.json", "learning_curve.png"):
         assert (path / name).exists(), name

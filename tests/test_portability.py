@@ -38,6 +38,18 @@ def test_docs_give_dates_not_rounds_of_work():
         assert not round_of_work.search(text), (doc, round_of_work.search(text))
 
 
+def test_docs_and_code_cite_no_issue_numbers():
+    """The docs, recipes, cards, code and comments speak of the project, not of the tracker
+    a user of the repository never sees (CHANGELOG.md, the history, may)."""
+    cited = re.compile(r"\bissues?[- ]#?\d+", re.IGNORECASE)
+    files = [*(ROOT / "docs").rglob("*.md"), ROOT / "README.md", ROOT / "Makefile",
+             *(ROOT / "recipes").rglob("*.yaml"), *(ROOT / "cards").rglob("*.yaml"),
+             *[p for d in ("rc_offline", "tests", "benchmarks") for p in (ROOT / d).rglob("*.py")]]
+    found = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in files
+             for m in cited.finditer(p.read_text())]
+    assert not found, found
+
+
 def test_method_lists_every_transfer_knob():
     """docs/METHOD.md's knob table names every TransferConfig field (a new knob is
     documented with its default where it is chosen)."""

@@ -134,7 +134,7 @@ def test_resume_refuses_a_run_another_process_is_writing(sleeper, tmp_path, caps
 def test_overwrite_refuses_a_run_another_process_is_writing(sleeper, tmp_path, capsys):
     run = _partial_run(tmp_path, sleeper.pid)
     before = snapshot(tmp_path)
-    argv = ["transfer", "--baseline", "target", "--robot", "arm1", "--task", "euclid",
+    argv = ["transfer", "--no-video", "--baseline", "target", "--robot", "arm1", "--task", "euclid",
             "--updates", "20", "--budget", "20", "--batch-size", "32", "--eval-every", "10",
             "--eval-episodes", "2", "--out", str(tmp_path / "live"), "--overwrite", "--quiet"]
     assert main(argv) == 2
@@ -147,6 +147,6 @@ def test_a_stale_lock_does_not_block_resume(tmp_path):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     run = _partial_run(tmp_path, dead.pid)
-    assert main(["transfer", "--resume", str(run), "--quiet"]) == 0
+    assert main(["transfer", "--no-video", "--resume", str(run), "--quiet"]) == 0
     assert (tmp_path / "live" / "summary.json").exists() and not run.exists()
     assert os.getpid() != dead.pid

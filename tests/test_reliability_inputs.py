@@ -245,7 +245,7 @@ def test_bad_budget_is_one_line(budget, needles, cli, small_dataset, tmp_path):
 
 def test_budget_zero_is_fine_for_the_source_baseline(small_dataset, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert main(["transfer", "--baseline", "source", "--source", str(small_dataset),
+    assert main(["transfer", "--no-video", "--baseline", "source", "--source", str(small_dataset),
                  "--budget", "0", "--out", str(tmp_path / "zs"), *TINY]) == 0
     summary = json.loads((tmp_path / "zs" / "summary.json").read_text())
     assert summary["target_steps_used"] == 0 == summary["target_budget"]

@@ -32,7 +32,7 @@ BUDGET = 60
 FLAGS = ["--robot", "arm2", "--task", "manhattan", "--updates", "120", "--budget", str(BUDGET),
          "--batch-size", "32", "--eval-every", "40", "--eval-episodes", "2",
          "--checkpoint-every", "40", "--start-updates", "10", "--classifier-warmup", "10",
-         "--device", "cpu", "--quiet"]
+         "--device", "cpu", "--quiet", "--no-video"]
 
 # The child runs the real CLI; hooks only print where the loop is and slow it down after
 # the first checkpoint, so the parent's signal lands where each scenario wants it.
@@ -147,7 +147,7 @@ def test_killed_transfer_resumes_to_the_uninterrupted_result(source, uninterrupt
         assert meta["updates"] == 40 and meta["target"]["used"] <= BUDGET, name
         logged = list(pd.read_csv(partial / "metrics.csv")["updates"])
         assert logged == ([0, 40, 80] if "row" in name else [0, 40]), (name, logged)
-        assert main(["transfer", "--resume", str(partial), "--quiet"]) == 0, name
+        assert main(["transfer", "--no-video", "--resume", str(partial), "--quiet"]) == 0, name
         run = tmp_path / name
         assert not partial.exists() and (run / "summary.json").exists()
         pd.testing.assert_frame_equal(_metrics(run), expected, check_exact=True, obj=name)
@@ -193,7 +193,8 @@ def test_kill_between_checkpoint_files_resumes_consistently(source, uninterrupte
     argv = ["transfer", "--source", str(source), "--seed", "0", "--out", str(out), *FLAGS]
     assert main(argv) == 130
     monkeypatch.setattr(os, "replace", real_replace)
-    assert main(["transfer", "--resume", str(out.with_name("run.partial")), "--quiet"]) == 0
+    assert main(["transfer", "--no-video", "--resume", str(out.with_name("run.partial")),
+                 "--quiet"]) == 0
     pd.testing.assert_frame_equal(_metrics(out), _metrics(uninterrupted), check_exact=True)
     final = load_file(str(out / "checkpoint.safetensors"))
     assert final["target_buffer.obs"].shape[0] == BUDGET
@@ -208,7 +209,7 @@ def test_killed_after_the_final_checkpoint_resumes_to_the_finished_summary(unint
     partial = tmp_path / "run.partial"
     shutil.copytree(uninterrupted, partial)
     (partial / "summary.json").unlink()
-    assert main(["transfer", "--resume", str(partial), "--quiet"]) == 0
+    assert main(["transfer", "--no-video", "--resume", str(partial), "--quiet"]) == 0
     resumed = json.loads((tmp_path / "run" / "summary.json").read_text())
     whole = json.loads((uninterrupted / "summary.json").read_text())
     for key in ("final_return", "final_score", "final_success", "target_steps_used"):

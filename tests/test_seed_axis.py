@@ -1,4 +1,4 @@
-"""The seed axis (issue 15): K seeds' learners stacked in one process, each seed's results as
+"""The seed axis: K seeds' learners stacked in one process, each seed's results as
 if it ran alone. Real learners, real MuJoCo worlds and real LeRobot datasets, tiny sizes."""
 
 from __future__ import annotations
@@ -28,6 +28,15 @@ CONFIGS = {"plain": SACConfig(hidden_sizes=(32, 32)),
            "bc": SACConfig(hidden_sizes=(32, 32), bc_weight=2.5, awbc_beta=1.0)}
 TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2,
             checkpoint_every=30, start_updates=10, classifier_warmup=10)
+
+
+@pytest.mark.bitexact
+def test_the_cpu_kernels_are_the_family_asked_for():
+    """``make test`` runs the bitexact tests again under ``ATEN_CPU_CAPABILITY=default``;
+    that run means something only if torch, in this process, took the variable."""
+    asked = os.environ.get("ATEN_CPU_CAPABILITY")
+    if asked:
+        assert torch.backends.cpu.get_cpu_capability() == asked.upper()
 
 
 @pytest.mark.bitexact

@@ -59,6 +59,49 @@ def test_config_rejects_unknown_and_bad_fields():
         TransferConfig.from_dict({"target_fraction": 2.0})
 
 
+def test_every_config_field_is_in_exactly_one_flag_group():
+    """A new TransferConfig field fails here until FLAG_GROUPS (transfer/config.py) places it
+    in the group of its concern; the mapping names no field that does not exist."""
+    import collections
+    import dataclasses
+
+    from rc_offline.transfer.config import FLAG_GROUPS
+
+    fields = [f.name for f in dataclasses.fields(TransferConfig)]
+    placed = collections.Counter(name for names in FLAG_GROUPS.values() for name in names)
+    assert not [n for n in fields if n not in placed], "place these fields in FLAG_GROUPS"
+    assert not [n for n, count in placed.items() if count > 1], "in more than one group"
+    assert not [n for n in placed if n not in fields], "FLAG_GROUPS names unknown fields"
+    for title in FLAG_GROUPS:  # the config's docs name the same groups
+        assert f"**{title}**" in TransferConfig.__doc__
+
+
+def test_transfer_help_groups_flags_by_concern(monkeypatch):
+    """``transfer --help`` prints the titled groups in order, the command's own flags in
+    theirs; a field no group names yet is shown under 'other', not refused."""
+    import argparse
+
+    from rc_offline.transfer import config
+    from rc_offline.transfer.commands import add_commands
+
+    def help_text() -> str:
+        sub = argparse.ArgumentParser(prog="rc-offline").add_subparsers()
+        add_commands(sub)
+        return sub.choices["transfer"].format_help()
+
+    text = help_text()
+    titles = [line[:-1] for line in text.splitlines() if line.endswith(":") and
+              not line.startswith(" ")]
+    assert titles == ["options"] + list(config.FLAG_GROUPS)
+    execution = text.split("\nexecution:\n")[1]
+    assert "--seed SEED" in execution and "--threads" in execution
+    assert "--out OUT" in text.split("\nevaluation and output:\n")[1].split("\nexecution:")[0]
+    groups = {title: tuple(n for n in names if n != "threads")
+              for title, names in config.FLAG_GROUPS.items()}
+    monkeypatch.setattr(config, "FLAG_GROUPS", groups)
+    assert "\nother:\n  --threads THREADS" in help_text()
+
+
 def test_run_directory_refuses_existing_and_is_atomic(tmp_path):
     run = RunDirectory.create(tmp_path / "r1")
     assert run.path.name == "r1.partial" and not (tmp_path / "r1").exists()

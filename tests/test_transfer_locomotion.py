@@ -18,7 +18,8 @@ from rc_offline.envs.family import target_reward
 from rc_offline.envs.layout import layout_of
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.loop import run_transfer
-from rc_offline.transfer.single import TransferRun, load_policy
+from rc_offline.transfer.rundir import load_policy
+from rc_offline.transfer.single import TransferRun
 
 torch.set_num_threads(1)
 
@@ -155,7 +156,7 @@ def test_a_source_policy_stops_at_its_score_and_its_training_is_a_dataset(tmp_pa
     from rc_offline.data.buffer import load_dataset
 
     run = tmp_path / "hopper"
-    assert main(["transfer", "--baseline", "target", "--robot", "hopper-v5", "--task",
+    assert main(["transfer", "--no-video", "--baseline", "target", "--robot", "hopper-v5", "--task",
                  "hopper-forward", "--budget", "300", "--updates", "200", "--eval-every", "50",
                  "--eval-episodes", "2", "--stop-score", "-100", "--out", str(run),
                  "--quiet", "--no-video"]) == 0

@@ -12,7 +12,8 @@ import torch
 from rc_offline.cli import main
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.loop import run_transfer
-from rc_offline.transfer.single import TransferRun, load_policy
+from rc_offline.transfer.rundir import load_policy
+from rc_offline.transfer.single import TransferRun
 
 TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2,
             checkpoint_every=30, start_updates=10, classifier_warmup=10)
@@ -21,7 +22,7 @@ TINY = dict(updates=60, budget=40, batch_size=32, eval_every=30, eval_episodes=2
 def test_compensated_run_writes_complete_run_directory(tmp_path, make_dataset):
     source = make_dataset("src", episodes=4, robot="arm1", task="euclid")
     config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan", **TINY)
-    out, summary = run_transfer(config, seed=0, out=tmp_path / "run", progress=False)
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "run", progress=False, video=False)
     assert out == tmp_path / "run" and not (tmp_path / "run.partial").exists()
     for name in ("config.yaml", "metrics.csv", "checkpoint.safetensors", "summary.json",
                  "learning_curve.png"):
@@ -50,28 +51,28 @@ def test_budget_is_exact_and_evaluation_never_buffered(tmp_path, make_dataset):
 
 def test_target_baseline_needs_no_source(tmp_path):
     config = TransferConfig(baseline="target", source=[], robot="arm1", task="euclid", **TINY)
-    _, summary = run_transfer(config, seed=1, out=tmp_path / "t", progress=False)
+    _, summary = run_transfer(config, seed=1, out=tmp_path / "t", progress=False, video=False)
     assert summary["source_world"] is None and summary["target_steps_used"] == 40
 
 
 def test_source_baseline_takes_no_target_steps(tmp_path, make_dataset):
     source = make_dataset("src", episodes=2)
     config = TransferConfig(baseline="source", source=[str(source)], robot="arm2", **TINY)
-    _, summary = run_transfer(config, seed=0, out=tmp_path / "s", progress=False)
+    _, summary = run_transfer(config, seed=0, out=tmp_path / "s", progress=False, video=False)
     assert summary["target_steps_used"] == 0 and summary["target_budget"] == 0
 
 
 def test_same_robot_turns_dynamics_compensation_off(tmp_path, make_dataset):
     source = make_dataset("src", episodes=2, robot="arm1", task="euclid")
     config = TransferConfig(source=[str(source)], robot="arm1", task="manhattan", **TINY)
-    _, summary = run_transfer(config, seed=0, out=tmp_path / "v3", progress=False)
+    _, summary = run_transfer(config, seed=0, out=tmp_path / "v3", progress=False, video=False)
     assert summary["compensation"]["dynamics"] is False and summary["compensation"]["task"]
 
 
 def test_checkpoint_round_trip_reproduces_actions(tmp_path, make_dataset):
     source = make_dataset("src", episodes=2)
     config = TransferConfig(source=[str(source)], robot="arm2", task="euclid", **TINY)
-    out, _ = run_transfer(config, seed=0, out=tmp_path / "c", progress=False)
+    out, _ = run_transfer(config, seed=0, out=tmp_path / "c", progress=False, video=False)
     a, b = load_policy(out), load_policy(out)
     obs = torch.randn(8, 10).numpy()
     assert (a.act(obs, deterministic=True) == b.act(obs, deterministic=True)).all()
@@ -103,7 +104,7 @@ def test_learned_target_reward_and_online_source(tmp_path, make_dataset):
     config = TransferConfig(source=[str(source)], robot="arm2", task="manhattan",
                             target_reward_model=True, source_online=True, source_envs=2,
                             **{**TINY, "updates": 120, "eval_every": 60})
-    out, summary = run_transfer(config, seed=0, out=tmp_path / "rm", progress=False)
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "rm", progress=False, video=False)
     metrics = pd.read_csv(out / "metrics.csv")
     assert metrics["reward_model_loss"].notna().iloc[-1]
     # 1 online source transition per update: 2 worlds stepped every 2nd update -> 120 steps,
@@ -119,7 +120,7 @@ def test_compensation_exploration_adapts_theta(tmp_path, make_dataset):
     source = make_dataset("src", episodes=2)
     config = TransferConfig(source=[str(source)], robot="arm2", task="euclid", explore_theta=1.0,
                             **{**TINY, "updates": 90})
-    out, summary = run_transfer(config, seed=0, out=tmp_path / "x", progress=False)
+    out, summary = run_transfer(config, seed=0, out=tmp_path / "x", progress=False, video=False)
     theta = pd.read_csv(out / "metrics.csv")["theta"]
     assert theta.notna().all() and theta.iloc[0] == 1.0  # first evaluation sets the reference
     explore = summary["exploration"]

@@ -18,7 +18,7 @@ Pieces beyond textbook SAC, each off by default so plain SAC is recovered exactl
   the fingertip-goal offset the reward depends on; unscaled, the offset barely moves the
   first layer. Identity until set.
 
-The seed axis (issue 15): one :class:`SAC` holds K independent seeds. Every network keeps
+The seed axis: one :class:`SAC` holds K independent seeds. Every network keeps
 its K copies as stacked parameters — the actor as K members, the twin critics as 2K (seed k's
 heads are members 2k and 2k + 1) — so each layer is one ``baddbmm`` for all seeds; a (K, B,
 ...) batch gives each seed its own samples, and each loss is the sum of the seeds' own

@@ -1,6 +1,6 @@
 """Diagnostics of dynamics compensation: is delta_r_dynamics telling the truth?
 
-Two checks a user needs before trusting Δr_dyn (issue 11):
+Two checks a user needs before trusting Δr_dyn:
 
 - **Ground-truth feasibility.** A source transition (s, a, s') is replayed in the *target*
   simulator from s with a; the distance between the target's s' and the recorded one is the
@@ -74,7 +74,8 @@ def replay_locomotion(robot, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
     does not depend on where along it the robot stands, and x = y = 0 is as good as any.
     Hopper and Walker2d observe qvel clipped to +-10 and Ant its contact forces (derived,
     not state): a state beyond the clip replays from the clipped velocity."""
-    from rc_offline.envs.locomotion.model import BASE_DYNAMICS, build_locomotion_model
+    from rc_offline.base_models import BASE_DYNAMICS
+    from rc_offline.envs.locomotion.model import build_locomotion_model
     from rc_offline.envs.locomotion.world import observe as observe_locomotion
 
     model, dyn = build_locomotion_model(robot), BASE_DYNAMICS[robot.base]
@@ -101,7 +102,8 @@ def dynamics_gap(robot: RobotCard, next_obs: np.ndarray, replayed: np.ndarray) -
     velocity difference as the angle it turns in one control step. A locomotion robot's:
     the observed positions (m and rad) plus the velocities times its control step, alike."""
     if card_family(robot) == "locomotion":
-        from rc_offline.envs.locomotion.model import BASE_DYNAMICS, build_locomotion_model
+        from rc_offline.base_models import BASE_DYNAMICS
+        from rc_offline.envs.locomotion.model import build_locomotion_model
 
         model, dyn = build_locomotion_model(robot), BASE_DYNAMICS[robot.base]
         n = model.nq - dyn.skip_qpos

@@ -34,6 +34,14 @@ def _rollout_with_poses(**kwargs):
     return _rollout_module().rollout_with_poses(**kwargs)
 
 
+def _load_run_policy(run: Path):
+    """The policy of a run directory, for ``--policy run:PATH``: read by the layer that owns
+    run directories (imported only when a policy names a run: it brings torch)."""
+    from rc_offline.transfer.rundir import load_policy
+
+    return load_policy(run)
+
+
 def _camera_renderer(args: argparse.Namespace):
     """The renderer of ``--camera``, made before the rollout so a machine that cannot render
     fails in a second, not after it; None for state-only collection, which never imports
@@ -149,7 +157,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
             with _progress_bar(args.episodes, "collect") as bar:
                 rollout = dict(robot=args.robot, task=args.task, policy=args.policy,
                                episodes=args.episodes, seed=args.seed, batch=args.batch,
-                               progress=bar.update)
+                               progress=bar.update, load_run=_load_run_policy)
                 if renderer is None:
                     transitions, frames = _rollout_transitions(**rollout), None
                 else:
@@ -256,16 +264,28 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_push(args: argparse.Namespace) -> int:
-    from rc_offline.data.hub import push
+    from rc_offline.learners.folder import is_learner
 
-    push(args.dataset, args.repo_id, private=args.private, dry_run=args.dry_run)
+    if is_learner(args.dataset):  # a pretrained learner goes as a model repo
+        from rc_offline.learners.hub import push_learner
+
+        push_learner(args.dataset, args.repo_id, private=args.private, dry_run=args.dry_run)
+        url = f"https://huggingface.co/{args.repo_id}"
+    else:
+        from rc_offline.data.hub import push
+
+        push(args.dataset, args.repo_id, private=args.private, dry_run=args.dry_run)
+        url = f"https://huggingface.co/datasets/{args.repo_id}"
     if not args.dry_run:
-        print(f"pushed {args.dataset} to https://huggingface.co/datasets/{args.repo_id}")
+        print(f"pushed {args.dataset} to {url}")
     return 0
 
 
 def cmd_pull(args: argparse.Namespace) -> int:
-    from rc_offline.data.hub import pull
+    if args.learner:
+        from rc_offline.learners.hub import pull_learner as pull
+    else:
+        from rc_offline.data.hub import pull
 
     path = pull(args.repo_id, revision=args.revision, out=args.out, overwrite=args.overwrite)
     print(f"pulled {args.repo_id} into {path}")
@@ -379,18 +399,24 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(handler=cmd_import)
 
-    p = sub.add_parser("push", help="upload a dataset to the Hugging Face Hub")
-    p.add_argument("dataset", help="dataset directory")
+    p = sub.add_parser("push", help="upload a dataset or a pretrained learner to the Hugging "
+                       "Face Hub")
+    p.add_argument("dataset", help="dataset directory, or learner folder (rc-offline "
+                   "pretrain's; pushed as a model repo)")
     p.add_argument("--repo-id", required=True, help="USER/NAME on the Hub")
     p.add_argument("--private", action="store_true", help="create a private repo")
     p.add_argument("--dry-run", action="store_true",
-                   help="print the files and the dataset card; upload nothing")
+                   help="print the files and the dataset (or model) card; upload nothing")
     p.set_defaults(handler=cmd_push)
 
-    p = sub.add_parser("pull", help="download a dataset from the Hugging Face Hub")
+    p = sub.add_parser("pull", help="download a dataset or a pretrained learner from the "
+                       "Hugging Face Hub")
     p.add_argument("repo_id", help="USER/NAME on the Hub")
+    p.add_argument("--learner", action="store_true",
+                   help="a pretrained learner (a model repo) into learners/NAME")
     p.add_argument("--revision", default=None, help="branch, tag or commit (v3.0)")
-    p.add_argument("--out", default=None, help="output directory (datasets/NAME)")
+    p.add_argument("--out", default=None,
+                   help="output directory (datasets/NAME, or learners/NAME with --learner)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.set_defaults(handler=cmd_pull)
 

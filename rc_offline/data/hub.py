@@ -41,8 +41,10 @@ def hub_offline() -> bool:
     return bool(constants.HF_HUB_OFFLINE)
 
 
-def _hub_error(err: BaseException, repo_id: str, action: str) -> RcOfflineError:
-    """One line for an exception raised by huggingface_hub / lerobot while talking to the Hub."""
+def _hub_error(err: BaseException, repo_id: str, action: str, kind: str = "dataset"
+               ) -> RcOfflineError:
+    """One line for an exception raised by huggingface_hub / lerobot while talking to the Hub
+    about a ``kind`` (dataset, learner)."""
     from huggingface_hub import errors
 
     name = err.__class__.__name__
@@ -50,9 +52,9 @@ def _hub_error(err: BaseException, repo_id: str, action: str) -> RcOfflineError:
         return RcOfflineError(f"{repo_id}: cannot {action}: HF_HUB_OFFLINE is set; unset it "
                               "to use the Hub")
     if isinstance(err, errors.GatedRepoError):
-        return RcOfflineError(f"{repo_id}: gated dataset; accept its terms on the Hub first")
+        return RcOfflineError(f"{repo_id}: gated {kind}; accept its terms on the Hub first")
     if isinstance(err, errors.RepositoryNotFoundError):
-        return RcOfflineError(f"{repo_id}: no such dataset on the Hub (or no access with this "
+        return RcOfflineError(f"{repo_id}: no such {kind} on the Hub (or no access with this "
                               "token); check the repo id")
     if isinstance(err, errors.RevisionNotFoundError):
         return RcOfflineError(f"{repo_id}: unknown revision; check --revision")
@@ -66,6 +68,37 @@ def _hub_error(err: BaseException, repo_id: str, action: str) -> RcOfflineError:
     first = str(err).splitlines()[0][:120] if str(err) else ""
     return RcOfflineError(f"{repo_id}: cannot {action} ({name}: {first}); check the network "
                           "connection to huggingface.co or set HF_HUB_OFFLINE=1 to work offline")
+
+
+def show_dry_run(root: Path, url: str, what: str, files: list[tuple[str, int]],
+                 card_name: str, card: str) -> None:
+    """What a push would upload: the repo, its files and its card."""
+    print(f"dry run: would push {root} to {url} ({what})")
+    for name, size in files:
+        print(f"  {name}  ({size} bytes)")
+    print(f"--- {card_name} (README.md) ---")
+    print(card)
+
+
+def check_can_push(repo_id: str) -> None:
+    """A token and the Hub in reach, checked before anything is sent."""
+    from huggingface_hub import get_token
+
+    if get_token() is None:
+        raise RcOfflineError(f"{repo_id}: no Hugging Face token; run `hf auth login` or set "
+                             "HF_TOKEN to a token with write access")
+    if hub_offline():
+        raise RcOfflineError(f"{repo_id}: cannot push: HF_HUB_OFFLINE is set; unset it to "
+                             "use the Hub")
+
+
+def check_can_pull(repo_id: str, dest: Path, overwrite: bool) -> None:
+    """A free destination and the Hub in reach, checked before anything is downloaded."""
+    if dest.exists() and not overwrite:
+        raise RcOfflineError(f"{dest}: already exists; pass --overwrite or choose --out")
+    if hub_offline():
+        raise RcOfflineError(f"{repo_id}: cannot pull: HF_HUB_OFFLINE is set; unset it to use "
+                             f"the Hub (a local copy in {dest} loads without it)")
 
 
 def _dataset_files(root: Path) -> list[tuple[str, int]]:
@@ -89,22 +122,11 @@ def push(dataset_dir: str | Path, repo_id: str, private: bool = False, dry_run: 
 
     card = str(dataset_card(load_info(root), meta, repo_id))
     if dry_run:
-        print(f"dry run: would push {root} to https://huggingface.co/datasets/{repo_id} "
-              f"({'private' if private else 'public'}, tag v3.0)")
-        for name, size in _dataset_files(root):
-            print(f"  {name}  ({size} bytes)")
-        print("--- dataset card (README.md) ---")
-        print(card)
+        show_dry_run(root, f"https://huggingface.co/datasets/{repo_id}",
+                     f"{'private' if private else 'public'}, tag v3.0", _dataset_files(root),
+                     "dataset card", card)
         return card
-
-    from huggingface_hub import get_token
-
-    if get_token() is None:
-        raise RcOfflineError(f"{repo_id}: no Hugging Face token; run `hf auth login` or set "
-                             "HF_TOKEN to a token with write access")
-    if hub_offline():
-        raise RcOfflineError(f"{repo_id}: cannot push: HF_HUB_OFFLINE is set; unset it to "
-                             "use the Hub")
+    check_can_push(repo_id)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     try:
@@ -123,22 +145,28 @@ def pull(repo_id: str, revision: str | None = None, out: str | Path | None = Non
     """Download ``repo_id`` into ``out`` (default ``datasets/<name>``); returns the path."""
     check_repo_id(repo_id)
     dest = Path(out) if out is not None else buffer.DATASETS_DIR / repo_id.split("/")[1]
-    if dest.exists() and not overwrite:
-        raise RcOfflineError(f"{dest}: already exists; pass --overwrite or choose --out")
-    if hub_offline():
-        raise RcOfflineError(f"{repo_id}: cannot pull: HF_HUB_OFFLINE is set; unset it to use "
-                             f"the Hub (a local copy in {dest} loads without it)")
+    check_can_pull(repo_id, dest, overwrite)
     quiet_lerobot()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    dest = dest.absolute()
+    def fetch(tmp: Path) -> None:
+        LeRobotDataset(repo_id, root=tmp, revision=revision)
+        read_info(tmp)
+
+    return download_into(dest, repo_id, fetch)
+
+
+def download_into(dest: Path, repo_id: str, fetch, kind: str = "dataset") -> Path:
+    """``fetch(tmp)`` downloads and checks ``repo_id`` into a folder beside ``dest``, which
+    takes ``dest``'s name only at the end (under its writer lock); Hub errors become one
+    line. Returns the absolute ``dest``."""
+    dest = Path(dest).absolute()
     with writer_lock(dest):
         _remove_stale_partials(dest)
         tmp = dest.parent / f".{dest.name}.partial-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         try:
-            LeRobotDataset(repo_id, root=tmp, revision=revision)
-            read_info(tmp)
+            fetch(tmp)
             _replace(tmp, dest)
         except RcOfflineError:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -146,6 +174,6 @@ def pull(repo_id: str, revision: str | None = None, out: str | Path | None = Non
         except BaseException as err:
             shutil.rmtree(tmp, ignore_errors=True)
             if isinstance(err, Exception):
-                raise _hub_error(err, repo_id, "pull") from None
+                raise _hub_error(err, repo_id, "pull", kind) from None
             raise
     return dest

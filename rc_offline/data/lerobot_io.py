@@ -127,7 +127,8 @@ def dataset_features(layout: WorldLayout = REACHER_LAYOUT, signals: bool = True
 def control_step(robot: AnyRobotCard) -> tuple[float, int]:
     """(MuJoCo timestep in s, frame skip) of a robot's control loop."""
     if card_family(robot) == "locomotion":
-        from rc_offline.envs.locomotion.model import BASE_DYNAMICS, reference_model
+        from rc_offline.base_models import BASE_DYNAMICS
+        from rc_offline.base_models.mjspec import reference_model
 
         return (float(reference_model(robot.base).opt.timestep),
                 BASE_DYNAMICS[robot.base].frame_skip)

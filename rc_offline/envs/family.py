@@ -61,7 +61,7 @@ def terminated(robot: AnyRobotCard, task: AnyTaskCard, next_obs: Any) -> Any:
     limit; a locomotion task whose robot falls ends there (Gymnasium's ``is_healthy``)."""
     if card_family(robot) == "reacher" or not getattr(task, "terminate_when_unhealthy", False):
         return next_obs[..., 0] != next_obs[..., 0]  # all false, same type and shape
-    from rc_offline.envs.locomotion.model import BASE_DYNAMICS
+    from rc_offline.base_models import BASE_DYNAMICS
     from rc_offline.envs.locomotion.world import healthy_from_obs
 
     return ~healthy_from_obs(BASE_DYNAMICS[robot.base], next_obs)

@@ -70,7 +70,8 @@ def _locomotion_layout(robot: BaseModelCard) -> WorldLayout:
     import mujoco
     import numpy as np
 
-    from rc_offline.envs.locomotion import BASE_DYNAMICS, EPISODE_STEPS, SIGNAL_NAMES
+    from rc_offline.base_models import BASE_DYNAMICS
+    from rc_offline.envs.locomotion import EPISODE_STEPS, SIGNAL_NAMES
     from rc_offline.envs.locomotion.model import build_locomotion_model
 
     model, dyn = build_locomotion_model(robot), BASE_DYNAMICS[robot.base]

@@ -7,7 +7,9 @@ that loss is the dynamics gap the project closes.
 
 Every family has ``random`` (uniform in [-limit, limit]^act_dim), ``zero`` and
 ``run:PATH`` / ``run-stochastic:PATH`` (the SAC policy of a trained rc-offline run); the
-model-based experts and their mixtures are the reacher's.
+model-based experts and their mixtures are the reacher's. This layer never reads a run
+directory: a command that takes ``run:PATH`` hands down a :data:`RunLoader`
+(``rc_offline.transfer.rundir.load_policy``) with the policy name.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -89,21 +92,33 @@ class ZeroPolicy:
 RUN_PREFIXES = {"run:": True, "run-stochastic:": False}  # prefix -> deterministic
 
 
-class RunPolicy:
-    """The SAC policy of a trained rc-offline run (its ``checkpoint.safetensors``, read by
-    ``rc_offline.transfer.single.load_policy``): the mean action (``deterministic``) or a
-    sample. Samples draw from a torch generator state of this policy's own, seeded from the
-    episode generator at :meth:`reset`, so a collection stays a function of its seed (and
-    torch's global generator is left as it was)."""
+class Actor(Protocol):
+    """A trained policy as :class:`RunPolicy` uses it (``rc_offline.agents.SAC`` is one)."""
 
-    def __init__(self, run: str | Path, robot: AnyRobotCard, layout: WorldLayout,
-                 deterministic: bool = True):
+    obs_dim: int
+    act_dim: int
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> Any:
+        """Actions in [-1, 1] for a batch of observations."""
+
+
+# Reads the policy of a run directory; handed down by the commands that parse ``run:PATH``.
+RunLoader = Callable[[Path], Actor]
+
+
+class RunPolicy:
+    """The SAC policy of a trained rc-offline run (its ``checkpoint.safetensors``, read by the
+    ``load_run`` its caller hands down): the mean action (``deterministic``) or a sample.
+    Samples draw from a torch generator state of this policy's own, seeded from the episode
+    generator at :meth:`reset`, so a collection stays a function of its seed (and torch's
+    global generator is left as it was)."""
+
+    def __init__(self, run: str | Path, load_run: RunLoader, robot: AnyRobotCard,
+                 layout: WorldLayout, deterministic: bool = True):
         import torch
 
-        from rc_offline.transfer.single import load_policy
-
         self.run, self.deterministic = Path(run), deterministic
-        self.agent = load_policy(self.run)
+        self.agent = load_run(self.run)
         got = (int(self.agent.obs_dim), int(self.agent.act_dim))
         if got != (layout.obs_dim, layout.act_dim):
             raise RcOfflineError(
@@ -375,12 +390,21 @@ def _run_policy(name: str) -> tuple[str, bool] | None:
     return None
 
 
+def _from_run(name: str, run: tuple[str, bool], load_run: RunLoader | None,
+              robot: AnyRobotCard, layout: WorldLayout) -> RunPolicy:
+    if load_run is None:
+        raise RcOfflineError(f"policy {name!r}: a run's policy is not taken here; name it "
+                             "to rc-offline collect or in a recipe's sources")
+    return RunPolicy(run[0], load_run, robot, layout, deterministic=run[1])
+
+
 def make_policy(name: str, robot: str | AnyRobotCard,
-                task: str | AnyTaskCard | None = None) -> Policy:
+                task: str | AnyTaskCard | None = None, *,
+                load_run: RunLoader | None = None) -> Policy:
     """A single (non-mixture) behaviour policy by name, built on ``robot``'s own model
     (the expert's gain tuned for ``task``, default ``euclid``). A locomotion robot takes
     :data:`LOCOMOTION_POLICIES`; ``run:PATH`` works for every robot whose layout the run's
-    policy was trained on."""
+    policy was trained on, read by ``load_run``."""
     robot = load_robot(robot)
     run = _run_policy(name)
     if card_family(robot) == "locomotion":
@@ -390,7 +414,7 @@ def make_policy(name: str, robot: str | AnyRobotCard,
         if name == "zero":
             return ZeroPolicy(layout.act_dim)
         if run is not None:
-            return RunPolicy(run[0], robot, layout, deterministic=run[1])
+            return _from_run(name, run, load_run, robot, layout)
         known = ", ".join(LOCOMOTION_POLICIES)
         if name in BEHAVIOUR_POLICIES or name in MIXTURES:
             raise RcOfflineError(f"policy {name!r} is a reacher policy (it drives the two-link "
@@ -399,7 +423,7 @@ def make_policy(name: str, robot: str | AnyRobotCard,
                              f"locomotion robot {robot.name!r} takes {known}")
     task = load_task("euclid" if task is None else task)
     if run is not None:
-        return RunPolicy(run[0], robot, layout_of(robot, task), deterministic=run[1])
+        return _from_run(name, run, load_run, robot, layout_of(robot, task))
     base, branch_args = _branch_habit(name)
     if base == "expert":
         return ExpertPolicy(robot, omega=tuned_omega(robot, task), **branch_args)

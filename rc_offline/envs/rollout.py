@@ -26,7 +26,7 @@ from rc_offline.cards import (
     load_task,
 )
 from rc_offline.data.transitions import Transitions
-from rc_offline.envs.policies import MIXTURE, MIXTURES, Policy, make_policy
+from rc_offline.envs.policies import MIXTURE, MIXTURES, Policy, RunLoader, make_policy
 from rc_offline.envs.world import BatchedWorlds
 from rc_offline.errors import RcOfflineError
 
@@ -77,19 +77,23 @@ def rollout_transitions(robot: str | AnyRobotCard, task: str | AnyTaskCard,
                         policy: str | Policy, episodes: int, seed: int = 0, batch: int = 64,
                         progress: Callable[[int], None] | None = None,
                         policy_name: str | None = None, *,
-                        episode_steps: int | None = None) -> Transitions:
+                        episode_steps: int | None = None,
+                        load_run: RunLoader | None = None) -> Transitions:
     """``episodes`` episodes of ``policy`` in world (robot, task), episode-major.
 
     ``policy`` is a behaviour policy name (``mixed`` = :data:`MIXTURE`; a locomotion robot
     takes ``random``, ``zero``, ``run:PATH``) or a Policy object. ``progress(n)`` is called
     as n episodes finish (reacher: after every batch). ``episode_steps`` shortens the time
-    limit of a locomotion world (tests; None: the world's 1000 steps).
+    limit of a locomotion world (tests; None: the world's 1000 steps). ``load_run`` reads
+    the policy of a ``run:PATH`` name (``rc_offline.transfer.rundir.load_policy``; None:
+    such names are refused).
     """
     robot_card, task_card = load_robot(robot), load_task(task)
     if _is_locomotion(robot_card, task_card):
         return _locomotion_transitions(robot_card, task_card, policy, episodes, seed, batch,
-                                       progress, policy_name, episode_steps)
-    return _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_name)[0]
+                                       progress, policy_name, episode_steps, load_run)
+    return _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_name,
+                        load_run=load_run)[0]
 
 
 def _is_locomotion(robot: AnyRobotCard, task: AnyTaskCard) -> bool:
@@ -102,7 +106,8 @@ def _is_locomotion(robot: AnyRobotCard, task: AnyTaskCard) -> bool:
 def rollout_with_poses(robot: str, task: str, policy: str | Policy, episodes: int,
                        seed: int = 0, batch: int = 64,
                        progress: Callable[[int], None] | None = None,
-                       policy_name: str | None = None) -> tuple[Transitions, np.ndarray]:
+                       policy_name: str | None = None, *,
+                       load_run: RunLoader | None = None) -> tuple[Transitions, np.ndarray]:
     """:func:`rollout_transitions` plus each transition's qpos (N, nq) at its observation:
     the same transitions, bit for bit, and what camera views are rendered from (reacher
     worlds only)."""
@@ -110,12 +115,13 @@ def rollout_with_poses(robot: str, task: str, policy: str | Policy, episodes: in
         raise RcOfflineError(f"robot {load_robot(robot).name!r}: camera views are rendered for "
                              "reacher robots only; collect locomotion data state-only")
     transitions, qpos = _rollout_all(robot, task, policy, episodes, seed, batch, progress,
-                                     policy_name, poses=True)
+                                     policy_name, poses=True, load_run=load_run)
     return transitions, qpos
 
 
 def _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_name,
-                 poses: bool = False) -> tuple[Transitions, np.ndarray | None]:
+                 poses: bool = False, load_run: RunLoader | None = None,
+                 ) -> tuple[Transitions, np.ndarray | None]:
     robot_card, task_card = load_robot(robot), load_task(task)
     if isinstance(policy, str) and policy in MIXTURES:
         plan = [(name, n) for name, n in mixture_counts(episodes, MIXTURES[policy]).items()
@@ -124,7 +130,8 @@ def _rollout_all(robot, task, policy, episodes, seed, batch, progress, policy_na
         plan = [(policy, episodes)]
     chunks, labels, first = [], [], 0
     for item, count in plan:
-        pol = make_policy(item, robot_card, task_card) if isinstance(item, str) else item
+        pol = (make_policy(item, robot_card, task_card, load_run=load_run)
+               if isinstance(item, str) else item)
         for start in range(0, count, batch):
             n = min(batch, count - start)
             worlds = BatchedWorlds(robot_card, task_card, n)
@@ -233,18 +240,19 @@ def _episode_major(log: list[tuple]) -> dict[str, np.ndarray]:
     return out
 
 
-def _locomotion_policy(policy: str | Policy, robot, task) -> Policy:
+def _locomotion_policy(policy: str | Policy, robot, task, load_run: RunLoader | None) -> Policy:
     if isinstance(policy, str):
-        return make_policy(policy, robot, task)
+        return make_policy(policy, robot, task, load_run=load_run)
     return policy
 
 
 def _locomotion_transitions(robot, task, policy: str | Policy, episodes: int, seed: int,
                             batch: int, progress, policy_name: str | None,
-                            episode_steps: int | None) -> Transitions:
+                            episode_steps: int | None,
+                            load_run: RunLoader | None) -> Transitions:
     if episodes < 1:
         raise ValueError("rollout_transitions needs at least one episode")
-    pol = _locomotion_policy(policy, robot, task)
+    pol = _locomotion_policy(policy, robot, task, load_run)
     rng = np.random.default_rng([seed, 0, 1])
     _, cols = _run_locomotion(robot, task, pol, episode_seeds(seed, 0, episodes), batch, rng,
                               True, progress, episode_steps)

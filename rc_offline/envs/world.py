@@ -53,6 +53,20 @@ def observe(data: mujoco.MjData, fingertip: int, target: int) -> np.ndarray:
     return np.concatenate([np.cos(theta), np.sin(theta), data.qpos[2:], data.qvel[:2], vec[:2]])
 
 
+def reseed(rngs: list[np.random.Generator | None], indices: np.ndarray,
+           seeds: list[int] | np.ndarray | None) -> None:
+    """The reset generators of worlds ``indices`` of a batch: ``seeds[k]`` seeds world
+    ``indices[k]`` afresh (Gymnasium's ``reset(seed=...)``); ``seeds`` None keeps each world's
+    own, whose stream the reset continues (Gymnasium's ``reset()``)."""
+    if seeds is not None and len(seeds) != len(indices):
+        raise ValueError(f"need {len(indices)} seeds, got {len(seeds)}")
+    for k, i in enumerate(indices):
+        if seeds is not None:
+            rngs[i] = np.random.default_rng(int(seeds[k]))
+        if rngs[i] is None:
+            raise ValueError(f"world {i} was never seeded; pass seeds")
+
+
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
@@ -67,16 +81,23 @@ def set_integration_state(model: mujoco.MjModel, data: mujoco.MjData, physics) -
     mujoco.mj_setState(model, data, np.asarray(physics, dtype=np.float64), _INTEGRATION)
 
 
+def world_spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """One reacher world's observation and action spaces (Reacher-v5's)."""
+    return (gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64),
+            gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32))
+
+
 class ReacherWorld(gym.Env):
     """One world; ``reacher-v5`` × ``reacher-v5`` steps exactly like Gymnasium's Reacher-v5.
 
-    Episodes are truncated (never terminated) after ``episode_steps`` steps, as in Reacher-v5.
+    Episodes are truncated (never terminated) after ``episode_steps`` steps, as in Reacher-v5
+    (None: never, the time limit is a ``TimeLimit`` wrapper's, as behind a Gymnasium id).
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, robot: str | RobotCard = "arm1", task: str | TaskCard = "euclid",
-                 episode_steps: int = EPISODE_STEPS):
+                 episode_steps: int | None = EPISODE_STEPS):
         self.spec_ = WorldSpec.of(robot, task)
         self.robot, self.task = self.spec_.robot, self.spec_.task
         self.model = build_model(self.robot)
@@ -85,8 +106,7 @@ class ReacherWorld(gym.Env):
         self._target = self.model.body("target").id
         self.episode_steps = episode_steps
         self.dt = self.robot.control_dt
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.observation_space, self.action_space = world_spaces()
         self._t = 0
         self._obs = np.zeros(OBS_DIM)
 
@@ -129,7 +149,8 @@ class ReacherWorld(gym.Env):
         self._t += 1
         reward = float(task_reward(self.task, obs, action, self._obs))
         info = {"distance": float(distance(self.task, self._obs))}
-        return self._obs.copy(), reward, False, self._t >= self.episode_steps, info
+        truncated = self.episode_steps is not None and self._t >= self.episode_steps
+        return self._obs.copy(), reward, False, truncated, info
 
 
 class BatchedWorlds:
@@ -143,7 +164,7 @@ class BatchedWorlds:
     """
 
     def __init__(self, robot: str | RobotCard, task: str | TaskCard, n: int,
-                 episode_steps: int = EPISODE_STEPS):
+                 episode_steps: int | None = EPISODE_STEPS):
         self.spec_ = WorldSpec.of(robot, task)
         self.robot, self.task = self.spec_.robot, self.spec_.task
         self.model = build_model(self.robot)
@@ -156,21 +177,39 @@ class BatchedWorlds:
         self._qpos = np.zeros((n, self.model.nq))
         self._qvel = np.zeros((n, 2))
         self._vec = np.zeros((n, 2))
-        self._t = 0
+        self.rngs: list[np.random.Generator | None] = [None] * n
+        self.t = np.zeros(n, int)
+
+    @property
+    def single_spaces(self) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+        """The observation and action spaces of one world (:class:`ReacherWorld`'s)."""
+        return world_spaces()
 
     def reset(self, seeds: list[int] | np.ndarray, goals: np.ndarray | None = None) -> np.ndarray:
         """Reset every world; ``goals`` (n, 2) overrides the task's goals (goals do not
         affect dynamics, so a source world may be rolled out with target-task goals)."""
         if len(seeds) != self.n:
             raise ValueError(f"need {self.n} seeds, got {len(seeds)}")
-        for i, (data, seed) in enumerate(zip(self.datas, seeds, strict=True)):
-            qpos, qvel = initial_state(self.model, self.task, np.random.default_rng(int(seed)))
+        return self.reset_worlds(np.arange(self.n), seeds, goals)
+
+    def reset_worlds(self, indices: list[int] | np.ndarray,
+                     seeds: list[int] | np.ndarray | None = None,
+                     goals: np.ndarray | None = None) -> np.ndarray:
+        """Reset the worlds ``indices`` only, world ``indices[k]`` from a generator seeded
+        with ``seeds[k]`` (``ReacherWorld.reset(seed=...)``) or, with ``seeds`` None, from its
+        own generator, as Gymnasium's ``reset()`` without a seed continues its stream.
+        Returns the observations of all worlds."""
+        indices = np.asarray(indices, int).reshape(-1)
+        reseed(self.rngs, indices, seeds)
+        for k, i in enumerate(indices):
+            qpos, qvel = initial_state(self.model, self.task, self.rngs[i])
             if goals is not None:
-                qpos[-2:] = goals[i]
+                qpos[-2:] = goals[k]
+            data = self.datas[i]
             data.qpos[:], data.qvel[:], data.time = qpos, qvel, 0.0
             mujoco.mj_forward(self.model, data)
             self._obs[i] = observe(data, self._tip, self._target)
-        self._t = 0
+        self.t[indices] = 0
         return self._obs.copy()
 
     def step(self, actions: np.ndarray):
@@ -187,9 +226,9 @@ class BatchedWorlds:
         # the same arithmetic as observe(), vectorised over worlds
         theta = qpos[:, :2]
         self._obs = np.concatenate([np.cos(theta), np.sin(theta), qpos[:, 2:], qvel, vec], axis=1)
-        self._t += 1
+        self.t += 1
         reward = task_reward(self.task, obs, actions, self._obs)
-        truncated = np.full(self.n, self._t >= self.episode_steps)
+        truncated = self.t >= (self.episode_steps or np.inf)
         return self._obs.copy(), reward, np.zeros(self.n, bool), truncated
 
     def qpos(self) -> np.ndarray:

@@ -52,6 +52,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--runs-dir", type=Path, default=Path("runs"), help="default runs/")
     r.add_argument("--datasets-dir", type=Path, default=Path("datasets"),
                    help="where source datasets are found or collected (default datasets/)")
+    r.add_argument("--learners-dir", type=Path, default=Path("learners"),
+                   help="where the learners of variants with 'init: pretrained' are "
+                   "pretrained once per source dataset and found (default learners)")
     r.add_argument("--dry-run", action="store_true",
                    help="validate the recipe and list its runs; run nothing")
     r.set_defaults(handler=cmd_run)
@@ -75,15 +78,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rc_offline.experiments.recipes import load_recipe
     from rc_offline.experiments.runner import results_table, run_recipe
 
-    loaded = load_recipe(args.recipe, datasets_dir=args.datasets_dir)
+    loaded = load_recipe(args.recipe, datasets_dir=args.datasets_dir,
+                         learners_dir=args.learners_dir)
     if args.dry_run:
         specs = loaded.expand(args.runs_dir, seeds=args.seeds, updates=args.updates,
                               variants=args.variants)
         for s in specs:
             c = s.config
+            start = f"  from {c.init}" if c.init else ""
             print(f"{s.out_dir}  {c.algorithm}/{c.baseline}  {','.join(c.source) or '-'} -> "
-                  f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}")
-        print(f"{loaded.id}: {len(specs)} runs")
+                  f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}{start}")
+        learners = sorted({s.config.init for s in specs} & set(loaded.learners))
+        print(f"{loaded.id}: {len(specs)} runs" + (
+            f"; learners pretrained once if missing: {', '.join(learners)}" if learners else ""))
         return 0
     if args.address and args.backend != "ray":
         raise RcOfflineError("--address names a Ray cluster; add --backend ray")

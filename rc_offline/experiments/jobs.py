@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rc_offline.errors import RcOfflineError
-from rc_offline.experiments.recipes import DatasetSpec, LoadedRecipe, RunSpec
+from rc_offline.experiments.recipes import DatasetSpec, LearnerSpec, LoadedRecipe, RunSpec
 from rc_offline.locks import lock_pid, pid_alive
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.rundir import PARTIAL, live_writer
@@ -227,8 +227,11 @@ def collect_dataset(spec: DatasetSpec, path: Path, log: Log = _stderr) -> None:
 
                 write_dataset(replay_transitions(spec.replay_run), path)
             else:
+                from rc_offline.transfer.rundir import load_policy  # for run:PATH policies
+
                 write_dataset(rollout_transitions(spec.robot, spec.task, spec.policy,
-                                                  spec.episodes, seed=spec.seed), path)
+                                                  spec.episodes, seed=spec.seed,
+                                                  load_run=load_policy), path)
     log(f"collected {path} in {time.perf_counter() - start:.0f} s")
 
 
@@ -254,9 +257,69 @@ def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | 
     return collected
 
 
-def needed_sources(todo: list[Job]) -> set[str]:
-    """Dataset paths the runs in ``todo`` read."""
-    return {p for j in todo if j.spec.config.baseline != "target" for p in j.spec.config.source}
+def needed_sources(todo: list[Job], loaded: LoadedRecipe | None = None) -> set[str]:
+    """Dataset paths the runs in ``todo`` read, and those their learners pretrain on."""
+    needed = {p for j in todo if j.spec.config.baseline != "target" for p in j.spec.config.source}
+    return needed | {spec.source for spec in needed_learners(todo, loaded)}
+
+
+# -- pretrained learners ---------------------------------------------------------------------
+def needed_learners(todo: list[Job], loaded: LoadedRecipe | None) -> list[LearnerSpec]:
+    """The recipe's learners (``init: pretrained``) that runs in ``todo`` start from."""
+    if loaded is None:
+        return []
+    wanted = {j.spec.config.init for j in todo}
+    return [spec for path, spec in sorted(loaded.learners.items()) if path in wanted]
+
+
+def learner_mismatch(spec: LearnerSpec) -> str | None:
+    """Why the learner folder on disk is not the one ``spec`` pretrains (another dataset,
+    by fingerprint, or other settings); None if it is."""
+    import dataclasses as dc
+
+    from rc_offline.learners.folder import dataset_fingerprint, read_learner
+
+    info = read_learner(spec.path)
+    if info.config["dataset"]["fingerprint"] != dataset_fingerprint(Path(spec.source)):
+        return f"it was pretrained on another dataset than {spec.source} (fingerprints differ)"
+    stored, wanted = info.config.get("pretrain", {}), dc.asdict(spec.pretrain_spec())
+    wrong = [k for k in ("updates", "bc_weight", "batch_size", "init_alpha")
+             if stored.get(k) != wanted[k]]
+    return f"its settings differ ({', '.join(wrong)})" if wrong else None
+
+
+def ensure_learner(spec: LearnerSpec, log: Log = _stderr, progress: bool = False) -> None:
+    """Pretrain ``spec``'s learner unless it is on disk (continuing an interrupted
+    pretraining), under its writer lock: another runner may be at it."""
+    from rc_offline.data.lerobot_io import writer_lock
+    from rc_offline.learners.folder import is_learner
+    from rc_offline.transfer.pretrain import pretrain, resume_pretrain, training_dir
+
+    path = Path(spec.path)
+    with writer_lock(path):
+        if not is_learner(path):
+            start = time.perf_counter()
+            partial = training_dir(path).with_name(training_dir(path).name + PARTIAL)
+            if partial.exists() or training_dir(path).exists():
+                log(f"resuming the pretraining of {path} on {spec.source}")
+                resume_pretrain(path, progress=progress)
+            else:
+                log(f"pretraining {path} on {spec.source} "
+                    f"({spec.pretrain_spec().updates} updates; every variant with init: "
+                    "pretrained starts from it)")
+                pretrain(spec.source, path, spec.pretrain_spec(), progress=progress,
+                         command=f"rc-offline pretrain --source {spec.source} --out {path}")
+            log(f"pretrained {path} in {time.perf_counter() - start:.0f} s")
+    wrong = learner_mismatch(spec)
+    if wrong:
+        raise RcOfflineError(f"{path}: exists but is not this recipe's learner: {wrong}; "
+                             "move it away to pretrain it again")
+
+
+def ensure_learners(todo: list[Job], loaded: LoadedRecipe, log: Log = _stderr) -> None:
+    """Pretrain (once) the learners the runs in ``todo`` start from."""
+    for spec in needed_learners(todo, loaded):
+        ensure_learner(spec, log, progress=True)
 
 
 # -- processes --------------------------------------------------------------------------------

@@ -19,6 +19,10 @@ Datasets. A missing source dataset is collected by its own task; each run that r
 the collection's ObjectRef as an argument, so Ray starts the run only once the dataset is on
 disk (and fails it with the collection's error if collecting failed).
 
+Learners. A learner the runs start from (``init: pretrained``) is pretrained by its own task,
+after its dataset's collection where that is missing too; the runs get its ObjectRef as
+their datasets' (a pretraining killed with its worker resumes from its checkpoint).
+
 Locks and paths. The driver holds every run's lock (``jobs.plan``) for the whole call, so
 no other ``rc-offline run`` on the driver's machine starts the same run; the task runs in the
 driver's working directory, so ``--runs-dir``, ``--datasets-dir`` and the recipe's dataset
@@ -50,12 +54,13 @@ from rc_offline.experiments.jobs import (
     RunResult,
     collect_dataset,
     decide_mode,
+    ensure_learner,
     group_jobs,
     partial_path,
     run_in_this_process,
     run_result,
 )
-from rc_offline.experiments.recipes import DatasetSpec
+from rc_offline.experiments.recipes import DatasetSpec, LearnerSpec
 from rc_offline.locks import lock_pid
 
 INSTALL_HINT = "pip install 'rc-offline[ray]'"
@@ -175,6 +180,22 @@ def collect_task(spec: DatasetSpec, path: str, cwd: str) -> str:
     return ""
 
 
+def pretrain_task(spec: LearnerSpec, cwd: str, *datasets: str) -> str:
+    """Pretrain one learner (after its dataset's collect task, if any); "" when it is on
+    disk, else the one-line reason."""
+    failed = [d for d in datasets if d]
+    if failed:
+        return failed[0]
+    try:
+        os.chdir(cwd)
+        ensure_learner(spec, log=lambda line: None)
+    except RcOfflineError as err:
+        return f"learner {spec.path}: {err}"
+    except OSError as err:
+        return f"learner {spec.path}: {os_error_line(err) or err}"
+    return ""
+
+
 def run_task(group: JobGroup, cwd: str, board, *datasets: str) -> list[RunResult]:
     """One run, or a group of seeds stepped together, in this worker; ``datasets`` are the
     results of its sources' collect tasks. One result per run."""
@@ -233,7 +254,8 @@ def _failed(group: JobGroup, error: str, attempt: int = 0) -> list[RunResult]:
 # -- driver ------------------------------------------------------------------------------------
 def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address: str | None,
             jobs: int | None, gpus_per_run: float, log: Log,
-            seeds_per_process: int = 1) -> list[RunResult]:
+            seeds_per_process: int = 1,
+            learners: list[LearnerSpec] | None = None) -> list[RunResult]:
     """Run ``todo`` as Ray tasks after collecting ``missing`` datasets; results in the order
     they finished. With ``address``, ``jobs`` caps the tasks in flight. A task holds
     ``seeds_per_process`` seeds of one variant, stepped together on its one CPU."""
@@ -250,11 +272,13 @@ def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address
         cap = jobs if address else None
         # one torch thread per task: Ray packs tasks onto every CPU, so none is left over
         groups = group_jobs(todo, seeds_per_process, cpus, threads=1)
-        return _drive(ray, groups, missing, min(cpus, cap or cpus), cap, gpus_per_run, log)
+        return _drive(ray, groups, missing, min(cpus, cap or cpus), cap, gpus_per_run, log,
+                      learners or [])
 
 
 def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetSpec, Path]],
-           slots: int, cap: int | None, gpus_per_run: float, log: Log) -> list[RunResult]:
+           slots: int, cap: int | None, gpus_per_run: float, log: Log,
+           learners: list[LearnerSpec]) -> list[RunResult]:
     cwd = os.getcwd()
     board = ray.remote(num_cpus=0)(RunBoard).remote()
     collect = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(
@@ -264,6 +288,14 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
     collecting = {ref: (path, time.perf_counter()) for path, ref in datasets.items()}
     for path in datasets:
         log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
+    pretrainer = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(
+        pretrain_task)
+    for spec in learners:  # a source's learner waits for its dataset, the runs for both
+        deps = [datasets[spec.source]] if spec.source in datasets else []
+        datasets[spec.path] = pretrainer.remote(spec, cwd, *deps)
+        collecting[datasets[spec.path]] = (spec.path, time.perf_counter())
+        log(f"pretraining {spec.path} (its own Ray task; the runs that start from it wait "
+            "for it)")
     queue, in_flight = deque(groups), {}
     total = _runs(groups)
     per_task = max((len(g.jobs) for g in groups), default=1)
@@ -274,7 +306,7 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
             while queue and (cap is None or len(in_flight) < cap):
                 group = queue.popleft()
                 config = group.jobs[0].spec.config  # a group's runs share it
-                deps = [datasets[p] for p in config.source if p in datasets]
+                deps = [datasets[p] for p in (*config.source, config.init) if p in datasets]
                 gpus = {"num_gpus": gpus_per_run} if config.device == "cuda" else {}
                 ref = run.options(**gpus).remote(group, cwd, board, *deps)
                 in_flight[ref] = (group, time.perf_counter())

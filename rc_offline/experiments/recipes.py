@@ -29,6 +29,8 @@ RECIPE_ID = re.compile(r"[a-z0-9][a-z0-9_-]*")  # ids are folder names: dyn-stop
 # set by the recipe's own fields (algorithm, sources, targets), not by its shared config
 RECIPE_LEVEL = ("algorithm", "source", "robot", "task")
 TRANSFER_FIELDS = [f.name for f in dataclasses.fields(TransferConfig)]
+PRETRAINED = "pretrained"  # init: pretrained -- the learner pretrained on the variant's source
+LEARNERS_DIR = "learners"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +118,9 @@ class Recipe:
                           "a budget: low_r, high_r)")
     budgets: Budgets = spec("the named target budgets", Budgets())
     config: dict = spec("TransferConfig settings shared by every variant", {})
+    pretrain: dict = spec("rc-offline pretrain settings (updates, bc_weight, ...) of the "
+                          "learner each source dataset gets for the variants with 'init: "
+                          "pretrained' (pretrained once, kept in learners/<dataset>)", {})
     seeds: int = spec("seeds per variant (0 .. seeds-1)", 5, min=1)
 
     def validate(self) -> None:
@@ -133,6 +138,13 @@ class Recipe:
             if key not in TRANSFER_FIELDS:
                 raise ValueError(f"field 'config': unknown TransferConfig field {key!r} "
                                  f"({suggest(str(key), TRANSFER_FIELDS)})")
+        from rc_offline.transfer.pretrain import PretrainSpec
+
+        known = [f.name for f in dataclasses.fields(PretrainSpec)]
+        for key in self.pretrain:
+            if key not in known:
+                raise ValueError(f"field 'pretrain': unknown setting {key!r} "
+                                 f"({suggest(str(key), known)})")
         names = [s.name for s in self.sources]
         if len(set(names)) != len(names):
             raise ValueError("field 'sources' lists the same dataset twice")
@@ -142,6 +154,25 @@ class Recipe:
             if overrides is not None and not isinstance(overrides, dict):
                 raise ValueError(f"variant {name!r} must be a mapping of TransferConfig "
                                  f"fields, got {overrides!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerSpec:
+    """A learner a recipe pretrains (once) for its variants with ``init: pretrained``."""
+
+    source: str  # the dataset path
+    path: str  # the learner folder
+    settings: tuple[tuple[str, Any], ...]  # the recipe's PretrainSpec overrides, sorted
+
+    def pretrain_spec(self):
+        from rc_offline.transfer.pretrain import PretrainSpec
+
+        return PretrainSpec(**dict(self.settings))
+
+
+def pretrained_learner(source: str, learners_dir: str | Path = LEARNERS_DIR) -> str:
+    """The learner folder of dataset ``source``: ``learners/<dataset folder name>``."""
+    return str(Path(learners_dir) / Path(source).name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,8 +213,10 @@ def recipe_path(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR) -> Pa
 class LoadedRecipe:
     """A validated recipe with its source file and every variant's resolved TransferConfig."""
 
-    def __init__(self, recipe: Recipe, path: Path, configs: dict[str, TransferConfig]):
+    def __init__(self, recipe: Recipe, path: Path, configs: dict[str, TransferConfig],
+                 learners: dict[str, LearnerSpec] | None = None):
         self.recipe, self.path, self.configs = recipe, path, configs
+        self.learners = learners or {}  # learner path -> what pretrains it
 
     @property
     def id(self) -> str:
@@ -233,13 +266,23 @@ def shortened(config: TransferConfig, updates: int) -> TransferConfig:
 
 
 def load_recipe(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR,
-                datasets_dir: str | Path = "datasets") -> LoadedRecipe:
+                datasets_dir: str | Path = "datasets",
+                learners_dir: str | Path = LEARNERS_DIR) -> LoadedRecipe:
     """Read, validate and resolve a recipe; any problem is one line naming file and field."""
     path = recipe_path(name_or_path, recipes_dir)
     recipe = from_mapping(Recipe, read_yaml(path), path)
     _check_cards(recipe, path)
-    configs = {name: variant_config(recipe, name, path, datasets_dir) for name in recipe.variants}
-    return LoadedRecipe(recipe, path, configs)
+    configs = {name: variant_config(recipe, name, path, datasets_dir, learners_dir)
+               for name in recipe.variants}
+    settings = tuple(sorted(recipe.pretrain.items()))
+    learners = {c.init: LearnerSpec(c.source[0], c.init, settings) for name, c in configs.items()
+                if _init_of(recipe, name) == PRETRAINED}
+    return LoadedRecipe(recipe, path, configs, learners)
+
+
+def _init_of(recipe: Recipe, variant: str):
+    """The variant's ``init`` as the recipe writes it (before it is resolved to a folder)."""
+    return (recipe.variants[variant] or {}).get("init", recipe.config.get("init"))
 
 
 def _check_cards(recipe: Recipe, path: Path) -> None:
@@ -289,8 +332,10 @@ def _budget_value(recipe: Recipe, value: Any, where: str) -> Any:
 
 
 def variant_config(recipe: Recipe, name: str, path: Path,
-                   datasets_dir: str | Path = "datasets") -> TransferConfig:
-    """defaults <- recipe (algorithm, sources, first target) <- shared config <- variant."""
+                   datasets_dir: str | Path = "datasets",
+                   learners_dir: str | Path = LEARNERS_DIR) -> TransferConfig:
+    """defaults <- recipe (algorithm, sources, first target) <- shared config <- variant;
+    ``init: pretrained`` names the learner folder of the variant's source dataset."""
     where = f"{path}: variant {name!r}"
     overrides = dict(recipe.variants[name] or {})
     by_name = {s.name: str(s.path(datasets_dir)) for s in recipe.sources}
@@ -317,6 +362,12 @@ def variant_config(recipe: Recipe, name: str, path: Path,
                 raise RcOfflineError(f"{where}: field 'source': {item!r} is not one of the "
                                      f"recipe's sources ({suggest(str(item), list(by_name))})")
         data["source"] = paths
+    if data.get("init") == PRETRAINED:
+        if len(data.get("source", [])) != 1:
+            raise RcOfflineError(f"{where}: field 'init': 'pretrained' is the learner of the "
+                                 "variant's one source dataset; give it one source (or name "
+                                 "a learner folder)")
+        data["init"] = pretrained_learner(data["source"][0], learners_dir)
     config = TransferConfig.from_dict(data, where)
     world = World(config.robot, config.task)
     if world not in recipe.targets:

@@ -47,10 +47,12 @@ from rc_offline.experiments.jobs import (
     config_argv,
     decide_mode,
     ensure_datasets,
+    ensure_learners,
     group_args,
     group_jobs,
     link_logs,
     missing_datasets,
+    needed_learners,
     needed_sources,
     partial_path,
     plan,
@@ -161,7 +163,7 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
     results: list[RunResult] = []
     try:
         check_algorithms(todo)
-        needed = needed_sources(todo)
+        needed = needed_sources(todo, loaded)
         if backend == "ray":
             missing = missing_datasets(loaded, needed, datasets_dir)
             log(f"{loaded.id}: {_plan_line(specs, counts)}; on Ray"
@@ -169,9 +171,11 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                 f"{f', {len(missing)} dataset(s) to collect first' if missing else ''}")
             results = ray_backend.execute(todo, missing, address=address, jobs=jobs,
                                           gpus_per_run=gpus_per_run, log=log,
-                                          seeds_per_process=seeds_per_process or 1)
+                                          seeds_per_process=seeds_per_process or 1,
+                                          learners=needed_learners(todo, loaded))
         else:
             ensure_datasets(loaded, needed, datasets_dir, log)
+            ensure_learners(todo, loaded, log)
             jobs = jobs or 1
             log(f"{loaded.id}: {_plan_line(specs, counts)}; {min(jobs, max(len(todo), 1))} at "
                 "a time")

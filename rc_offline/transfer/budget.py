@@ -39,6 +39,15 @@ class TargetWorld:
         self.obs, _ = self.world.reset(seed=seed)
         self._episode += 1
 
+    def start_episode(self, seed: int) -> None:
+        """Reset now to the initial state of ``seed`` (free, like every reset): episodes of
+        the caller's choosing, e.g. the same initial states for two candidate policies."""
+        self.obs, _ = self.world.reset(seed=int(seed))
+
+    def end_episode(self) -> None:
+        """Cut the current episode here: the next step starts a new one."""
+        self.obs = None
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, bool, bool]:
         """One budgeted step with ``action`` from the current state: (s, s', r, terminated,
         truncated); the step's reward signals (where the world has them) are ``self.signals``

@@ -1,8 +1,10 @@
-"""CLI subcommands of the transfer domain: ``transfer`` and ``evaluate``."""
+"""CLI subcommands of the transfer domain: ``transfer``, ``pretrain``, ``evaluate`` and
+``export-replay``."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -14,28 +16,35 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("transfer", help="train a target policy from source data + a target budget",
                        description="Algorithm 1 (single transfer) and its baselines. With no "
                        "flags: arm1/euclid mixed dataset -> arm2/manhattan, budget 1k (V5a).")
-    add_config_flags(p)
-    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    p.add_argument("--seeds", default=None, metavar="0-4|0,2,5",
-                   help="several seeds in this one process, their updates stacked into one "
-                   "batched update (the seed axis); each seed still writes its own run "
-                   "directory: OUT/seed<k> with --out, else the default per seed")
-    p.add_argument("--out", type=Path, default=None,
-                   help="run directory (default runs/<kind>-<robot>-<task>-b<budget>-s<seed>); "
-                   "with --seeds, the folder of their seed<k> directories")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
-    p.add_argument("--resume", type=Path, nargs="+", default=None, metavar="RUN",
-                   help="continue interrupted runs from their last checkpoints (several runs "
-                   "of one config continue together, as --seeds)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-video", dest="video", action="store_false",
-                   help="skip the final policy video (policy-ROBOT-TASK.mp4/.png, ~1 s)")
+    groups = add_config_flags(p)
+    output, execution = groups["evaluation and output"], groups["execution"]
+    output.add_argument("--out", type=Path, default=None,
+                        help="run directory (default runs/<kind>-<robot>-<task>-b<budget>-"
+                        "s<seed>); with --seeds, the folder of their seed<k> directories")
+    output.add_argument("--overwrite", action="store_true",
+                        help="replace an existing run directory")
+    output.add_argument("--no-video", dest="video", action="store_false",
+                        help="skip the final policy video (policy-ROBOT-TASK.mp4/.png, ~1 s)")
+    execution.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    execution.add_argument("--seeds", default=None, metavar="0-4|0,2,5",
+                           help="several seeds in this one process, their updates stacked "
+                           "into one batched update (the seed axis); each seed still writes "
+                           "its own run directory: OUT/seed<k> with --out, else the default "
+                           "per seed")
+    execution.add_argument("--resume", type=Path, nargs="+", default=None, metavar="RUN",
+                           help="continue interrupted runs from their last checkpoints "
+                           "(several runs of one config continue together, as --seeds)")
+    execution.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=cmd_transfer)
+    add_pretrain_command(sub)
 
-    e = sub.add_parser("evaluate", help="normalised score of a run's policy on any world")
-    e.add_argument("run", type=Path, help="run directory")
-    e.add_argument("--robot", default=None, help="robot card (default: the run's target)")
-    e.add_argument("--task", default=None, help="task card (default: the run's target)")
+    e = sub.add_parser("evaluate", help="normalised score of a run's or a pretrained "
+                       "learner's policy on any world whose layout it fits")
+    e.add_argument("run", type=Path, help="run directory or learner folder")
+    e.add_argument("--robot", default=None,
+                   help="robot card (default: the run's target, the learner's source world)")
+    e.add_argument("--task", default=None,
+                   help="task card (default: the run's target, the learner's source world)")
     e.add_argument("--episodes", type=int, default=50)
     e.add_argument("--video", action="store_true",
                    help="also write policy-ROBOT-TASK.mp4 (3 evaluation episodes, goal "
@@ -148,17 +157,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from rc_offline.config import read_yaml
     from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
     from rc_offline.errors import RcOfflineError
+    from rc_offline.learners.folder import is_learner
     from rc_offline.transfer.config import TransferConfig
-    from rc_offline.transfer.single import load_policy
+    from rc_offline.transfer.rundir import load_policy
 
-    config_path = args.run / "config.yaml"
-    if not config_path.exists():
-        raise RcOfflineError(f"{args.run}: not a run directory (no config.yaml)")
-    data = read_yaml(config_path)  # one line for bad YAML or a file that is not a mapping
-    config = TransferConfig.from_dict({k: v for k, v in data.items() if k != "seed"},
-                                      str(config_path))
-    robot, task = args.robot or config.robot, args.task or config.task
-    agent = load_policy(args.run)
+    if is_learner(args.run):
+        robot, task, agent = learner_to_evaluate(args.run, args.robot, args.task)
+    else:
+        config_path = args.run / "config.yaml"
+        if not config_path.exists():
+            raise RcOfflineError(f"{args.run}: not a run directory (no config.yaml) nor a "
+                                 "learner folder (no config.json)")
+        data = read_yaml(config_path)  # one line for bad YAML or a file that is not a mapping
+        config = TransferConfig.from_dict({k: v for k, v in data.items() if k != "seed"},
+                                          str(config_path))
+        robot, task = args.robot or config.robot, args.task or config.task
+        agent = load_policy(args.run)
     result = evaluate(ActorPolicy(agent.act), robot, task, args.episodes)
     score = references(robot, task, args.episodes).score(result.mean_return)
     video = {}
@@ -178,6 +192,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def learner_to_evaluate(path: Path, robot: str | None, task: str | None):
+    """(robot, task, agent) for ``evaluate LEARNER``: the learner's source world unless
+    named, refused in one line where the learner's layout does not fit the world."""
+    from rc_offline.learners.folder import check_init, load_agent, read_learner
+
+    dataset = read_learner(path).config["dataset"]
+    robot, task = robot or dataset["robot"], task or dataset["task"]
+    return robot, task, load_agent(check_init(path, robot, task))
+
+
 def cmd_export_replay(args: argparse.Namespace) -> int:
     from rc_offline.data.lerobot_io import write_dataset
     from rc_offline.transfer.replay import replay_transitions
@@ -187,4 +211,72 @@ def cmd_export_replay(args: argparse.Namespace) -> int:
     print(json.dumps({"dataset": str(out), "frames": len(transitions),
                       "episodes": transitions.num_episodes,
                       "return_mean": round(float(transitions.episode_returns().mean()), 2)}))
+    return 0
+
+_PRETRAIN_HELP = {
+    "updates": "gradient updates (the default: where the pretrained learners' curves level "
+               "off, docs/RESULTS.md 'Pretrained learners')",
+    "bc_weight": "weight of the TD3+BC-style term towards the data's actions",
+    "batch_size": "transitions per update",
+    "init_alpha": "SAC's initial entropy coefficient",
+    "eval_every": "updates between evaluations on the dataset's world (10 episodes each)",
+    "eval_episodes": "episodes per evaluation during training",
+    "score_episodes": "episodes of the final score in the model card (the evaluation set "
+                      "goals are decided on)",
+    "checkpoint_every": "updates between checkpoints (for --resume)",
+    "threads": "torch CPU threads",
+    "device": "auto, cpu or cuda",
+    "source_robot": "robot card of a dataset without meta/rc_offline.json",
+    "source_task": "task card of a dataset without meta/rc_offline.json",
+}
+
+
+def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pretrain", help="an offline learner trained on a source dataset alone",
+                       description="Train the learner transfers start from (transfer --init) "
+                       "on one dataset, once: a folder with model.safetensors, config.json and "
+                       "a README.md model card.")
+    p.add_argument("--source", default=None, help="dataset path or repo id")
+    p.add_argument("--out", type=Path, default=None,
+                   help="learner folder (default learners/<dataset name>)")
+    from rc_offline.transfer.pretrain import PretrainSpec
+
+    defaults = PretrainSpec()
+    for f in dataclasses.fields(PretrainSpec):
+        default = getattr(defaults, f.name)
+        p.add_argument("--" + f.name.replace("_", "-"), type=type(default), default=default,
+                       help=f"{_PRETRAIN_HELP[f.name]} (default {default!r})")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing learner")
+    p.add_argument("--resume", type=Path, default=None, metavar="LEARNER",
+                   help="continue an interrupted pretraining of this learner folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=cmd_pretrain)
+
+
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    from rc_offline.errors import RcOfflineError
+    from rc_offline.transfer.pretrain import (
+        PretrainSpec,
+        command_line,
+        pretrain,
+        resume_pretrain,
+    )
+
+    if args.resume is not None:
+        out = resume_pretrain(args.resume, progress=not args.quiet, command=command_line())
+    else:
+        if not args.source:
+            raise RcOfflineError("--source: name the dataset to pretrain on (a path or repo "
+                                 "id), or continue one with --resume LEARNER")
+        spec = PretrainSpec(**{f.name: getattr(args, f.name)
+                               for f in dataclasses.fields(PretrainSpec)})
+        if spec.updates < 1:
+            raise RcOfflineError(f"--updates {spec.updates}: must be >= 1")
+        out = args.out or Path("learners") / Path(str(args.source).rstrip("/")).name
+        out = pretrain(args.source, out, spec, seed=args.seed, overwrite=args.overwrite,
+                       progress=not args.quiet, command=command_line())
+    config = json.loads((out / "config.json").read_text())
+    print(json.dumps({"learner": str(out), "updates": config["updates"],
+                      "scores": config["scores"], "wall_s": round(config["wall_s"], 1)}))
     return 0

@@ -35,7 +35,16 @@ def parse_budget(text: str | int | float) -> int:
 
 @dataclasses.dataclass
 class TransferConfig:
-    """Everything a transfer run depends on besides its seed."""
+    """Everything a transfer run depends on besides its seed.
+
+    The fields are flags in the titled groups of ``rc-offline transfer --help``
+    (:data:`FLAG_GROUPS`, the common flags of each first): **data and source** (the source
+    datasets, their cards, online source stepping), **target budget** (the target world, its
+    step budget and how the steps are spent), **compensation** (Δr_dyn from classifiers or a
+    dynamics model, Δr_task, goal relabelling), **learner** (the algorithm, a pretrained
+    start, SAC's updates and regularisers), **evaluation and output** (evaluations,
+    checkpoints) and **execution** (device, threads).
+    """
 
     algorithm: str = spec("single (Alg. 1), cotrain (Alg. 2) or multi (Alg. 3)", "single",
                           choices=("single", "cotrain", "multi"))
@@ -54,6 +63,15 @@ class TransferConfig:
                              "meta/rc_offline.json; empty: the dataset's own", "")
     source_task: str = spec("task card (name or YAML path) of a source dataset without "
                             "meta/rc_offline.json; empty: the dataset's own", "")
+    init: str = spec("a pretrained learner to start from (rc-offline pretrain's folder, or a "
+                     "pulled repo id): its actor, critics, temperature and observation "
+                     "statistics are loaded and every update is spent on the target side; "
+                     "empty: learn the source from scratch", "")
+    select_steps: int = spec("do no harm: target steps (of the budget) each candidate policy "
+                             "runs, deterministically from the same initial states, in "
+                             "episodes of at most this many steps: the starting policy before "
+                             "the first update, the final one after the last; the run ends "
+                             "with the better of the two (0 = off). Needs --init", 0, min=0)
     robot: str = spec("target robot card", "arm2")
     task: str = spec("target task card", "manhattan")
     budget: int = spec("target environment steps the learner may take (0 only without "
@@ -210,6 +228,16 @@ class TransferConfig:
                              "1k) or run task compensation alone with "
                              "--no-dynamics-compensation")
 
+        if self.select_steps and not self.init:
+            raise ValueError("field 'select_steps': choosing between the starting policy and "
+                             "the final one needs a starting policy; give --init LEARNER")
+        if self.select_steps and 2 * self.select_steps >= self.budget:
+            raise ValueError(f"field 'select_steps': two candidates of {self.select_steps} "
+                             f"steps leave nothing of the budget of {self.budget} to learn "
+                             "from; use fewer, e.g. a quarter of the budget")
+        if self.init and self.algorithm != "single":
+            raise ValueError("field 'init': a pretrained start is built for Algorithm 1; use "
+                             "--algorithm single or drop --init")
         if self.actor_rows != "all" and self.algorithm != "single":
             raise ValueError(f"field 'actor_rows': {self.actor_rows!r} is built for Algorithm "
                              "1; use --algorithm single or --actor-rows all")
@@ -225,28 +253,73 @@ class TransferConfig:
         return from_mapping(cls, data, where)
 
 
-def add_config_flags(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per TransferConfig field, with the field's docstring as help."""
+# The titled flag groups of `rc-offline transfer --help`, in order, every field in one, the
+# common flags of each group first (tests/test_transfer_basics.py checks the placing). A
+# field not placed yet is shown under OTHER_FLAGS rather than refused.
+FLAG_GROUPS: dict[str, tuple[str, ...]] = {
+    "data and source": ("source", "source_robot", "source_task", "source_rewards",
+                        "source_online", "source_envs", "source_steps_per_update"),
+    "target budget": ("robot", "task", "budget", "target_fraction", "start_updates",
+                      "select_steps", "explore_theta"),
+    "compensation": ("dynamics_compensation", "task_compensation", "compensation",
+                     "w_dynamics", "w_task", "dynamics_temperature", "goal_relabel",
+                     "relabel_mode", "relabel_fraction", "target_reward_model",
+                     "classifier_features", "classifier_noise", "classifier_every",
+                     "classifier_warmup", "delta_r_center", "delta_r_clip", "dynamics_oracle",
+                     "model_ensemble", "model_horizon", "model_fraction", "model_penalty",
+                     "model_rollout_every", "model_rollout_starts", "model_data",
+                     "model_train_every", "model_warmup"),
+    "learner": ("algorithm", "baseline", "init", "updates", "batch_size", "bc_weight",
+                "init_alpha", "reward_scale", "obs_normalization", "actor_rows",
+                "bc_feasibility", "awbc_beta", "beta", "r_co", "mix_alpha"),
+    "evaluation and output": ("eval_every", "eval_episodes", "stop_score", "checkpoint_every"),
+    "execution": ("device", "threads"),
+}
+OTHER_FLAGS = "other"
+
+
+def flag_groups() -> dict[str, list[str]]:
+    """:data:`FLAG_GROUPS` as TransferConfig has them: each group's fields in order, and the
+    fields no group names under :data:`OTHER_FLAGS` (last, only if there are any)."""
+    fields = [f.name for f in dataclasses.fields(TransferConfig)]
+    groups = {title: [name for name in names if name in fields]
+              for title, names in FLAG_GROUPS.items()}
+    placed = {name for names in groups.values() for name in names}
+    unplaced = [name for name in fields if name not in placed]
+    return groups | ({OTHER_FLAGS: unplaced} if unplaced else {})
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> dict[str, argparse._ArgumentGroup]:
+    """One ``--flag`` per TransferConfig field, with the field's docstring as help, in the
+    titled groups of :func:`flag_groups`; returns the groups by title, for the command's
+    own flags."""
     hints = typing.get_type_hints(TransferConfig)
-    for f in dataclasses.fields(TransferConfig):
-        flag = "--" + f.name.replace("_", "-")
-        doc = f.metadata.get("doc", "")
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        hint = hints[f.name]
-        if hint is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                                help=f"{doc} (default {default})")
-        elif typing.get_origin(hint) is list:
-            parser.add_argument(flag, nargs="+", default=None, help=f"{doc} (default {default})")
-        elif f.name == "budget":
-            parser.add_argument(flag, type=str, default=None,
-                                help=f"{doc}: 1k, 1000, 50k, 1e3 (default {default})")
-        else:
-            optional = [t for t in typing.get_args(hint) if t is not type(None)]
-            kind = {int: int, float: float, str: str}[optional[0] if optional else hint]
-            choices = f.metadata.get("choices")
-            parser.add_argument(flag, type=kind, default=None, choices=choices,
-                                help=f"{doc} (default {default})")
+    fields = {f.name: f for f in dataclasses.fields(TransferConfig)}
+    groups = {}
+    for title, names in flag_groups().items():
+        groups[title] = parser.add_argument_group(title)
+        for name in names:
+            _add_flag(groups[title], fields[name], hints[name])
+    return groups
+
+
+def _add_flag(group: argparse._ArgumentGroup, f: dataclasses.Field, hint: typing.Any) -> None:
+    flag = "--" + f.name.replace("_", "-")
+    doc = f.metadata.get("doc", "")
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if hint is bool:
+        group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                           help=f"{doc} (default {default})")
+    elif typing.get_origin(hint) is list:
+        group.add_argument(flag, nargs="+", default=None, help=f"{doc} (default {default})")
+    elif f.name == "budget":
+        group.add_argument(flag, type=str, default=None,
+                           help=f"{doc}: 1k, 1000, 50k, 1e3 (default {default})")
+    else:
+        optional = [t for t in typing.get_args(hint) if t is not type(None)]
+        kind = {int: int, float: float, str: str}[optional[0] if optional else hint]
+        group.add_argument(flag, type=kind, default=None, choices=f.metadata.get("choices"),
+                           help=f"{doc} (default {default})")
 
 
 def config_from_args(args: argparse.Namespace, base: dict | None = None) -> TransferConfig:

@@ -24,6 +24,7 @@ import yaml
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from rc_offline.agents.sac import SAC, SACConfig
 from rc_offline.errors import RcOfflineError, WriteError, fix_for, write_errno, writing
 from rc_offline.locks import lock_pid, pid_alive
 
@@ -236,6 +237,18 @@ def load_checkpoint(run: Path) -> tuple[dict[str, torch.Tensor], dict]:
 def load_checkpoint_meta(run: Path) -> dict:
     """The metadata of a run's checkpoint (its safetensors header only, no tensors read)."""
     return _read_checkpoint(Path(run), tensors=False)[1]
+
+
+def load_policy(run: Path, device: str = "cpu") -> SAC:
+    """The trained policy of a run directory (safetensors only): what the commands that take
+    ``run:PATH`` hand the world layer as its ``RunLoader``."""
+    tensors, meta = load_checkpoint(Path(run))
+    hp = meta.get("agent") or {}
+    config = SACConfig(**{k: tuple(v) if k == "hidden_sizes" else v
+                          for k, v in hp.get("config", {}).items()})
+    agent = SAC(hp["obs_dim"], hp["act_dim"], config, device=device)
+    agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
+    return agent
 
 
 def _read_checkpoint(run: Path, tensors: bool) -> tuple[dict[str, torch.Tensor], dict]:

@@ -1,6 +1,6 @@
 """The seed axis of the run loops: K runs of one variant stepped together in one process.
 
-A SAC update of these small networks is mostly per-operation overhead (issue 15): K seeds'
+A SAC update of these small networks is mostly per-operation overhead: K seeds'
 updates as one stacked update (:class:`~rc_offline.agents.sac.SAC` with ``seeds=K``) pay it
 once. Everything else stays per seed: each seed keeps its own run (:class:`~.loop.Run`: target
 world and exact budget, buffers, classifiers, evaluation, run directory, checkpoint), and

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 
-from rc_offline.agents.sac import SAC, Batch, SACConfig
+from rc_offline.agents.sac import Batch, SACConfig
 from rc_offline.cards import load_robot, load_task
 from rc_offline.compensation.classifiers import ClassifierMember
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
@@ -28,12 +27,14 @@ from rc_offline.envs.tasks import (
     sample_goals_torch,
 )
 from rc_offline.errors import RcOfflineError
+from rc_offline.learners.folder import check_init, load_learner_state
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.loop import Run, RunContext, open_run
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
+from rc_offline.transfer.selection import PolicySelection
 from rc_offline.transfer.sources import SourceData, load_sources
 
 # The reacher's feature sets; a world whose observation holds no goal and no base angle
@@ -154,21 +155,24 @@ def check_same_layout(source: SourceData, layout: WorldLayout, robot) -> None:
 
 # -- parts every algorithm builds its learners from ---------------------------------------------
 def start_updates(config: TransferConfig) -> int:
-    """Updates on source data before the first target step (none for target-only SAC)."""
-    return 0 if config.baseline == "target" else min(config.start_updates, config.updates // 5)
+    """Updates on source data before the first target step (none for target-only SAC, and
+    none from a pretrained start, which has learned the source already)."""
+    return 0 if config.baseline == "target" or config.init else min(config.start_updates, config.updates // 5)
 
 
-def target_steps_due(target: TargetWorld, updates: int, start: int, total_updates: int) -> int:
+def target_steps_due(target: TargetWorld, updates: int, start: int, total_updates: int,
+                     budget: int | None = None, spent_elsewhere: int = 0) -> int:
     """Target steps ``target`` takes before update ``updates``: its budget is spread evenly
     over the first 80% of the updates after ``start`` (several per update when the budget
-    exceeds the updates, as in high-resource runs)."""
-    budget = target.target_budget
-    if budget == 0 or updates < start or target.remaining <= 0:
+    exceeds the updates, as in high-resource runs). ``budget``: the share of the budget
+    spread so (default all of it); ``spent_elsewhere``: steps of the rest already taken."""
+    budget = target.target_budget if budget is None else budget
+    if budget <= 0 or updates < start or target.remaining <= 0:
         return 0
     span = max(1, int(0.8 * (total_updates - start)))
     done = updates - start + 1
     owed = min(budget, -(-budget * done // span))  # ceil
-    return max(0, owed - target.used)
+    return max(0, owed - (target.used - spent_elsewhere))
 
 
 def dynamics_weight(config: TransferConfig, agent: SeedMember) -> torch.Tensor | float:
@@ -272,6 +276,8 @@ class TransferRun(Run):
         # steps: return -4654 with BC, -16 without (docs/RESULTS.md)
         self.source_actions_for_other_task = (self.source is not None and self.comp.task
                                               and not relabels_goals(self.task))
+        # a pretrained start (--init): read and checked before any weight is drawn
+        self.init = check_init(config.init, self.robot, self.task) if config.init else None
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer.holding(prior, budget, self.layout, self.device)
@@ -279,6 +285,9 @@ class TransferRun(Run):
         self.observation_stats = observation_stats(
             self.ctx, self.source, self.task if self.comp.task and self.relabels else None)
         self.agent = new_learner(self.ctx, self.layout, self.sac_config(), self.observation_stats)
+        self.init_state = self._start_from_init()
+        self.selection = (PolicySelection(config.select_steps, self.layout.episode_steps, seed)
+                          if config.select_steps else None)
         self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
                             if self.comp.dynamics and config.compensation != "model" else None)
         self.reward_model = self._make_reward_model() if self.comp.task and (
@@ -333,8 +342,27 @@ class TransferRun(Run):
                                    and cfg.relabel_fraction >= 1.0 and cfg.awbc_beta == 0.0):
             bc_weight = 0.0
         awbc = (relabels and cfg.relabel_mode == "goal") or self.source_actions_for_other_task
+        shape = {} if self.init is None else {
+            "hidden_sizes": tuple(self.init.hparams["config"]["hidden_sizes"])}
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
-                         awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha)
+                         awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha,
+                         **shape)
+
+    def _start_from_init(self) -> dict[str, torch.Tensor] | None:
+        """Load the pretrained learner (--init) into this run's learner: networks,
+        temperature and observation statistics; fresh optimiser moments. Returns its
+        tensors (the starting policy stays a candidate: :mod:`.selection`)."""
+        if self.init is None:
+            return None
+        state = load_learner_state(self.init)
+        try:
+            self.agent.load_state_dict({**self.agent.state_dict(), **state,
+                                        "num_updates": torch.tensor(0, dtype=torch.int64)})
+        except (RuntimeError, ValueError) as err:
+            raise RcOfflineError(f"{self.init.path}: its tensors do not fit its config.json "
+                                 f"({str(err).splitlines()[0][:100]}); the learner folder is "
+                                 "damaged, pretrain it again") from None
+        return state
 
     def _make_feasibility_check(self):
         """Source transitions replayed in the target simulator (their true dynamics gap), to
@@ -474,7 +502,8 @@ class TransferRun(Run):
 
     # -- one update ---------------------------------------------------------------------------
     def _take_target_step(self) -> None:
-        random_phase = self.config.baseline == "target" and self.target.used < RANDOM_TARGET_STEPS
+        random_phase = (self.config.baseline == "target" and self.init is None
+                        and self.target.used < RANDOM_TARGET_STEPS)
         if random_phase:
             action = torch.rand(self.layout.act_dim, generator=self.generator,
                                 device=self.device).cpu().numpy() * 2 - 1
@@ -485,15 +514,37 @@ class TransferRun(Run):
                 obs = self.target.obs
             action = self.agent.act(obs, deterministic=False)
         obs, next_obs, reward, done, truncated = self.target.step(action)
-        self.target_buffer.add(obs, action, reward, next_obs, done, truncated,
-                               self.target.signals)
+        self._add_target_step(obs, action, reward, next_obs, done, truncated, self.target.signals)
+
+    def _add_target_step(self, obs, action, reward, next_obs, done, truncated, signals) -> None:
+        self.target_buffer.add(obs, action, reward, next_obs, done, truncated, signals)
         if self.classifiers is not None:
             self.classifiers.observe_target(1)
 
     def target_steps_due(self) -> int:
-        """Target steps the run takes before this update (:func:`target_steps_due`)."""
+        """Target steps the run takes before this update (:func:`target_steps_due`); with
+        policy selection, the budget less both candidates' steps."""
+        if self.selection is None:
+            return target_steps_due(self.target, self.updates, self.start_updates,
+                                    self.config.updates)
         return target_steps_due(self.target, self.updates, self.start_updates,
-                                self.config.updates)
+                                self.config.updates,
+                                budget=self.target.target_budget - 2 * self.selection.steps,
+                                spent_elsewhere=self.selection.steps_used)
+
+    def _run_candidate(self) -> float:
+        """The current policy's return over the selection episodes (:mod:`.selection`)."""
+        return self.selection.run(lambda obs: self.agent.act(obs, deterministic=True),
+                                  self.target, self._add_target_step)
+
+    def _select_final(self) -> None:
+        """After the last update: the final policy's episodes, and the starting actor back
+        if it returned more (do no harm)."""
+        self.selection.final_return = self._run_candidate()
+        if self.selection.chosen == "initial":
+            state = self.agent.state_dict()
+            state.update({k: v for k, v in self.init_state.items() if k.startswith("actor.")})
+            self.agent.load_state_dict(state)
 
     def _source_batch(self, n: int) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
         src = self.source
@@ -631,6 +682,8 @@ class TransferRun(Run):
         """One update of Algorithm 1, as a generator: it yields ``(learner, batch)`` where
         the learner must take a gradient step and is sent that step's metrics, so the
         updates of K seeds can be one stacked update (:func:`.seeds.lockstep`)."""
+        if self.selection is not None and self.selection.initial_return is None:
+            self.selection.initial_return = self._run_candidate()  # the start, before it moves
         for _ in range(self.target_steps_due()):
             self._take_target_step()
         if self.online is not None and self.updates % self.source_every == 0:
@@ -646,6 +699,8 @@ class TransferRun(Run):
         metrics.update((yield self.agent, batch))
         metrics.update(stats)
         self.updates += 1
+        if self.selection is not None and self.updates == self.config.updates:
+            self._select_final()
         return metrics
 
     # -- evaluation, checkpoints -------------------------------------------------------------
@@ -674,7 +729,10 @@ class TransferRun(Run):
         return out
 
     def checkpoint_meta(self) -> dict:
-        return {"target": self.target.state(), "agent": self.agent.hparams()}
+        meta = {"target": self.target.state(), "agent": self.agent.hparams()}
+        if self.selection is not None:
+            meta["selection"] = self.selection.state()
+        return meta
 
     def load_checkpoint(self, tensors: dict[str, torch.Tensor], meta: dict) -> None:
         self.agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
@@ -691,6 +749,8 @@ class TransferRun(Run):
         if self.online is not None:  # online episodes restart; the buffer is kept
             self.source.load_online(tensors)
         self.target.restore(meta["target"])
+        if self.selection is not None:
+            self.selection.restore(meta["selection"])
         self.explorer.load_state_tensor(tensors["explore.target"])
 
     # -- the end of a run ---------------------------------------------------------------------
@@ -733,10 +793,17 @@ class TransferRun(Run):
         self.online.write_dataset(self.rundir.path / "source_rollouts", meta)
 
     def summary(self, latest: dict) -> dict:
-        return summary_fields(
+        out = summary_fields(
             self, latest, source_world=None if self.source is None else self.source.name,
             refs=self.refs, comp=self.comp, explorer=self.explorer,
             online_steps=0 if self.online is None else self.online.steps)
+        if self.init is not None:
+            out["init"] = {"learner": str(self.init.path), "source_world": self.init.source_world,
+                           "dataset_fingerprint": self.init.config["dataset"]["fingerprint"],
+                           "updates": self.init.config.get("updates")}
+        if self.selection is not None:
+            out["selection"] = self.selection.summary()
+        return out
 
 
 def summary_fields(run: Run, latest: dict, *, source_world: str | None, refs, comp: Compensation,
@@ -759,15 +826,3 @@ def summary_fields(run: Run, latest: dict, *, source_world: str | None, refs, co
         "wall_s": run.wall_s,
     }
 
-
-def load_policy(run: Path, device: str = "cpu") -> SAC:
-    """The trained policy of a run directory (safetensors only)."""
-    from rc_offline.transfer.rundir import load_checkpoint
-
-    tensors, meta = load_checkpoint(Path(run))
-    hp = meta.get("agent") or {}
-    config = SACConfig(**{k: tuple(v) if k == "hidden_sizes" else v
-                          for k, v in hp.get("config", {}).items()})
-    agent = SAC(hp["obs_dim"], hp["act_dim"], config, device=device)
-    agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
-    return agent

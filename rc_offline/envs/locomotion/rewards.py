@@ -42,8 +42,11 @@ class LocomotionSignals(NamedTuple):
         return LocomotionSignals(*(v[i] for v in self))
 
 
+_NUMPY_TYPES = (np.ndarray, np.generic, float, int, bool)  # built once: a world calls per step
+
+
 def _xp(x: Any):
-    if isinstance(x, np.ndarray | np.generic | float | int | bool):
+    if isinstance(x, _NUMPY_TYPES):
         return np
     import torch
 
@@ -60,6 +63,14 @@ def progress(task: LocomotionTaskCard, x_velocity: Any) -> Any:
     return -w * _xp(x_velocity).abs(x_velocity - task.target_speed)
 
 
+def _sum_of_squares(xp: Any, action: Any) -> Any:
+    """``square(a).sum(-1)``; for numpy the ufunc reduce that ``ndarray.sum`` calls (the
+    same bits) without the Python wrapper around it, which a single world pays each step."""
+    if xp is np:
+        return np.add.reduce(np.square(action), axis=-1)
+    return xp.square(action).sum(-1)
+
+
 def locomotion_reward(task: LocomotionTaskCard, signals: LocomotionSignals, action: Any) -> Any:
     """r(s, a, s') of ``task`` from the step's signals and action.
 
@@ -71,7 +82,7 @@ def locomotion_reward(task: LocomotionTaskCard, signals: LocomotionSignals, acti
     xp = _xp(signals.x_velocity)
     healthy = signals.healthy * task.healthy_reward
     rewards = progress(task, signals.x_velocity) + healthy
-    ctrl = task.ctrl_cost_weight * xp.square(action).sum(-1)
+    ctrl = task.ctrl_cost_weight * _sum_of_squares(xp, action)
     if task.contact_cost_weight:
         return rewards - (ctrl + task.contact_cost_weight * signals.contact_sq)
     return rewards - ctrl

@@ -1,0 +1,205 @@
+"""Pretrained starts on the field's shifts: every goal of "pretrain once, transfer from it"
+decided on the 50-episode evaluation set.
+
+For each robot it reads the `medium` policy (the run that wrote the dataset) and the learner
+pretrained on the dataset (``learners/<robot>-medium``), and for each ODRL recipe the final
+policy of every finished seed of every variant. Each is evaluated deterministically on 50
+fixed episodes of the world in question (``rc-offline evaluate``'s default), not on the runs'
+own 10-episode evaluations; the evaluations are cached in ``--cache`` (keyed by the policy
+file's size and modification time), so a second call costs nothing.
+
+- G1: the learner on its own source world against the `medium` policy (>=, and +5 on two);
+- G2: per shift and budget, the final mean >= max(pretrained zero-shot, medium zero-shot) - 1
+  and no seed more than 5 below that maximum;
+- G3: at 10k, >= that maximum + 10 on 4 of the 8 shifts; Hopper under half gravity >= 33;
+- G4: at 10k, the best compensation (classifier, model, both) >= no compensation + 5 on 3 of
+  the 6 real gaps.
+
+    .venv/bin/python benchmarks/pretrain_goals.py [--robots halfcheetah hopper]
+        [--recipes odrl-halfcheetah-gravity ...] [--figure docs/figures/odrl-pretrained.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rc_offline.experiments.recipes import load_recipe
+
+ROBOTS = ("halfcheetah", "hopper", "walker2d")
+KINDS = ("gravity", "friction", "kinematic", "morph")
+REAL_GAPS = {"odrl-halfcheetah-gravity", "odrl-halfcheetah-kinematic", "odrl-halfcheetah-morph",
+             "odrl-hopper-gravity", "odrl-hopper-friction", "odrl-hopper-morph"}
+COMPENSATED = ("algo", "model", "both")  # variant suffixes that compensate the dynamics gap
+MEDIUM_RUNS = {"halfcheetah": "runs/sources/halfcheetah-v5-utd0.25",
+               "hopper": "runs/sources/hopper-v5-utd0.5", "walker2d": "runs/sources/walker2d-v5"}
+
+
+class Evaluations:
+    """50-episode evaluations of policies (run directories or learner folders), cached."""
+
+    def __init__(self, cache: Path, episodes: int):
+        self.cache, self.episodes = cache, episodes
+        self.known = json.loads(cache.read_text()) if cache.exists() else {}
+
+    def _key(self, path: Path, robot: str, task: str) -> str | None:
+        weights = path / ("model.safetensors" if (path / "config.json").exists()
+                          else "checkpoint.safetensors")
+        if not weights.exists():
+            return None
+        stat = weights.stat()
+        return f"{path}|{stat.st_size}|{stat.st_mtime_ns}|{robot}/{task}|{self.episodes}"
+
+    def score(self, path: str | Path, robot: str, task: str) -> float | None:
+        """Normalised score of ``path``'s deterministic policy on ``robot/task``."""
+        path = Path(path)
+        key = self._key(path, robot, task)
+        if key is None:
+            return None
+        if key not in self.known:
+            self.known[key] = self._evaluate(path, robot, task)
+            self.cache.parent.mkdir(parents=True, exist_ok=True)
+            self.cache.write_text(json.dumps(self.known, indent=1))
+        return self.known[key]
+
+    def _evaluate(self, path: Path, robot: str, task: str) -> float:
+        from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+        from rc_offline.learners.folder import is_learner, load_agent, read_learner
+        from rc_offline.transfer.rundir import load_policy
+
+        agent = load_agent(read_learner(path)) if is_learner(path) else load_policy(path)
+        result = evaluate(ActorPolicy(agent.act), robot, task, self.episodes)
+        score = references(robot, task, self.episodes).score(result.mean_return)
+        print(f"  evaluated {path} on {robot}/{task}: {score:.1f}", flush=True)
+        return score
+
+
+def seeds_of(runs: Path, recipe: str, variant: str) -> list[Path]:
+    return sorted(p.parent for p in (runs / recipe / variant).glob("seed*/summary.json"))
+
+
+def shown(values: list[float]) -> str:
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return f"{values[0]:.1f} (1)"
+    return f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})"
+
+
+def g1(evals: Evaluations, robots: list[str], learners: Path) -> list[str]:
+    lines = ["| robot | medium policy | pretrained learner | difference | G1 |",
+             "|---|---:|---:|---:|---|"]
+    for robot in robots:
+        world = (f"{robot}-v5", f"{robot}-forward")
+        medium = evals.score(MEDIUM_RUNS[robot], *world)
+        learner = evals.score(learners / f"{robot}-medium", *world)
+        if medium is None or learner is None:
+            lines.append(f"| {robot} | {medium} | {learner} | — | not measured |")
+            continue
+        verdict = "met (+5)" if learner >= medium + 5 else "met" if learner >= medium else "missed"
+        lines.append(f"| {robot} | {medium:.1f} | {learner:.1f} | {learner - medium:+.1f} | "
+                     f"{verdict} |")
+    return lines
+
+
+def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> dict:
+    """Zero-shots and each variant's 50-episode final scores on the recipe's target."""
+    loaded = load_recipe(recipe)
+    config = loaded.configs["low_r_algo"]
+    robot, task = config.robot, config.task
+    base = recipe.split("-")[1]
+    learner = config.init or str(learners / f"{base}-medium")
+    row = {"recipe": recipe, "medium": evals.score(MEDIUM_RUNS[base], robot, task),
+           "pretrained": evals.score(learner, robot, task), "variants": {}}
+    for variant in loaded.configs:
+        scores = [evals.score(p, robot, task) for p in seeds_of(runs, recipe, variant)]
+        if scores:
+            row["variants"][variant] = [s for s in scores if s is not None]
+    return row
+
+
+def bar(row: dict) -> float | None:
+    known = [v for v in (row["medium"], row["pretrained"]) if v is not None]
+    return max(known) if known else None
+
+
+def g2_lines(rows: list[dict]) -> list[str]:
+    lines = ["| recipe | medium zero-shot | pretrained zero-shot | variant | final (50 ep.) | "
+             "lowest seed | G2 |", "|---|---:|---:|---|---:|---:|---|"]
+    for row in rows:
+        best = bar(row)
+        for variant, scores in sorted(row["variants"].items()):
+            if not scores:
+                continue
+            if best is None or variant.startswith(("target", "source")):
+                verdict = "—"
+            else:
+                ok = np.mean(scores) >= best - 1 and min(scores) >= best - 5
+                verdict = "met" if ok else "missed"
+            lines.append(f"| {row['recipe']} | {_f(row['medium'])} | {_f(row['pretrained'])} | "
+                         f"{variant} | {shown(scores)} | {min(scores):.1f} | {verdict} |")
+    return lines
+
+
+def g3_g4_lines(rows: list[dict]) -> list[str]:
+    lines, above, gains = [], 0, 0
+    for row in rows:
+        best = bar(row)
+        high = {v: s for v, s in row["variants"].items()
+                if v.startswith("high_r") and s and not v.endswith("scratch")}
+        if not high or best is None:
+            continue
+        top_variant, top = max(((v, float(np.mean(s))) for v, s in high.items()),
+                               key=lambda t: t[1])
+        above += top >= best + 10
+        line = (f"- {row['recipe']}: best at 10k {top_variant} {top:.1f} against max zero-shot "
+                f"{best:.1f} ({top - best:+.1f})")
+        if row["recipe"] in REAL_GAPS and "high_r_no_dyn" in high:
+            comp = [float(np.mean(s)) for v, s in high.items()
+                    if v.endswith(tuple(f"_{c}" for c in COMPENSATED))]
+            none = float(np.mean(high["high_r_no_dyn"]))
+            if comp:
+                gains += max(comp) >= none + 5
+                line += f"; best compensation {max(comp):.1f} against none {none:.1f}"
+        lines.append(line)
+    lines.append(f"G3: {above} of the measured shifts at >= max zero-shot + 10 at 10k "
+                 "(goal: 4 of 8); G4: compensation >= none + 5 on "
+                 f"{gains} real gaps (goal: 3 of 6)")
+    return lines
+
+
+def _f(value: float | None) -> str:
+    return "—" if value is None or (isinstance(value, float) and math.isnan(value)) \
+        else f"{value:.1f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    parser.add_argument("--learners-dir", type=Path, default=Path("learners"))
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--cache", type=Path, default=Path("runs/eval50.json"))
+    parser.add_argument("--robots", nargs="+", default=list(ROBOTS[:2]), choices=ROBOTS)
+    parser.add_argument("--recipes", nargs="+", default=None,
+                        help="ODRL recipes (default: the eight shifts of --robots)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    evals = Evaluations(args.cache, args.episodes)
+    print("G1, the learner on its own source world:")
+    print("\n".join(g1(evals, args.robots, args.learners_dir)))
+    recipes = args.recipes or [f"odrl-{r}-{k}" for r in args.robots if r != "walker2d"
+                               for k in KINDS]
+    rows = [recipe_rows(evals, args.runs_dir, r, args.learners_dir) for r in recipes]
+    print("\nG2, every variant's final policy against the zero-shots:")
+    print("\n".join(g2_lines(rows)))
+    print("\nG3 and G4:")
+    print("\n".join(g3_g4_lines(rows)))
+
+
+if __name__ == "__main__":
+    main()

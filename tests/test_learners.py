@@ -1,0 +1,217 @@
+"""Pretrained learners: ``rc-offline pretrain`` on a tiny real dataset, the learner folder
+(model.safetensors, config.json, README.md), resume equal to uninterrupted, transfers that
+start from it (reacher and locomotion), one-line refusals, the hub's offline paths, and the
+do-no-harm selection between the starting policy and the final one."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from rc_offline.learners.folder import (
+    dataset_fingerprint,
+    is_learner,
+    load_agent,
+    read_learner,
+)
+from rc_offline.transfer.config import TransferConfig
+from rc_offline.transfer.loop import RunLoop, run_transfer
+from rc_offline.transfer.pretrain import PretrainSpec, pretrain, resume_pretrain
+
+torch.set_num_threads(1)
+
+TINY_PRETRAIN = PretrainSpec(updates=60, batch_size=32, eval_every=30, eval_episodes=2,
+                             score_episodes=3, checkpoint_every=20)
+TINY_TRANSFER = dict(updates=40, budget=60, batch_size=32, eval_every=20, eval_episodes=4,
+                     checkpoint_every=20, start_updates=10, classifier_warmup=5)
+
+
+@pytest.fixture(scope="module")
+def reacher_learner(tmp_path_factory):
+    """A 6-episode arm1/euclid dataset and a learner pretrained on it (60 updates)."""
+    from conftest import random_transitions
+
+    from rc_offline.data.lerobot_io import write_dataset
+
+    root = tmp_path_factory.mktemp("learners")
+    data = write_dataset(random_transitions(6, seed=1), root / "arm1-euclid-random")
+    learner = pretrain(str(data), root / "learners" / "arm1", TINY_PRETRAIN, progress=False)
+    return data, learner
+
+
+def test_pretrain_writes_a_learner_folder_a_user_can_share(reacher_learner):
+    data, learner = reacher_learner
+    assert sorted(p.name for p in learner.iterdir()) == ["README.md", "config.json",
+                                                         "model.safetensors", "training"]
+    assert is_learner(learner) and not learner.with_name("arm1.training.partial").exists()
+    config = json.loads((learner / "config.json").read_text())
+    assert config["updates"] == 60 and config["algorithm"] == "sac+bc"
+    assert config["dataset"]["fingerprint"] == dataset_fingerprint(data)
+    assert config["dataset"]["frames"] == 300 and config["dataset"]["robot"] == "arm1"
+    assert config["layout"]["observation_names"][:2] == ["cos_q0", "cos_q1"]
+    assert config["layout"]["action_names"] == ["torque0", "torque1"]
+    score = config["scores"]["arm1/euclid"]
+    assert score["episodes"] == 3 and isinstance(score["score"], float)
+    tensors = load_file(str(learner / "model.safetensors"))
+    for name in ("actor.head.weight", "critic.net.weights.0", "critic_target.net.weights.0",
+                 "log_alpha", "actor.scaler.mean", "critic.scaler.inv_std"):
+        assert name in tensors
+    assert not any(k.startswith("optim.") for k in tensors)
+    # the statistics are the data's, not the identity
+    assert not torch.equal(tensors["actor.scaler.mean"], torch.zeros(10))
+    card = (learner / "README.md").read_text()
+    assert "arm1-euclid-random" in card and f"{score['score']:.1f}" in card
+    assert "rc-offline transfer --init" in card
+    metrics = pd.read_csv(learner / "training" / "metrics.csv")
+    assert list(metrics["updates"]) == [0, 30, 60] and (metrics["target_steps"] == 0).all()
+
+
+def test_the_learner_acts_as_the_pretraining_run_ended(reacher_learner):
+    _, learner = reacher_learner
+    tensors = load_file(str(learner / "training" / "checkpoint.safetensors"))
+    agent = load_agent(read_learner(learner))
+    assert torch.equal(agent.actor.net.weights[0][0],
+                       tensors["agent.actor.trunk.0.weight"].T)
+
+
+def test_pretrain_resumed_after_an_interruption_equals_uninterrupted(tmp_path, reacher_learner,
+                                                                    monkeypatch):
+    data, learner = reacher_learner
+    original = RunLoop.after_update
+
+    def interrupt_after_40(self, metrics):
+        original(self, metrics)
+        if self.run.updates == 41:  # the checkpoint of update 40 is on disk
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(RunLoop, "after_update", interrupt_after_40)
+    out = tmp_path / "again"
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(str(data), out, TINY_PRETRAIN, progress=False)
+    assert not out.exists() and out.with_name("again.training.partial").exists()
+    monkeypatch.setattr(RunLoop, "after_update", original)
+    resume_pretrain(out, progress=False)
+    ours, theirs = (load_file(str(p / "model.safetensors")) for p in (out, learner))
+    assert ours.keys() == theirs.keys()
+    assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+
+
+def test_a_transfer_from_a_learner_starts_where_it_ended(tmp_path, reacher_learner):
+    """--init loads actor, critics and statistics: the update-0 evaluation is the learner's
+    own, no update is spent before the first target step, and the summary names it."""
+    from rc_offline.envs.evaluation import ActorPolicy, evaluate
+
+    data, learner = reacher_learner
+    config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                            init=str(learner), **TINY_TRANSFER)
+    path, summary = run_transfer(config, 0, tmp_path / "run", progress=False, video=False)
+    metrics = pd.read_csv(path / "metrics.csv")
+    alone = evaluate(ActorPolicy(load_agent(read_learner(learner)).act), "arm2", "manhattan", 4)
+    assert metrics["eval_return"].iloc[0] == pytest.approx(alone.mean_return, abs=1e-9)
+    assert metrics["target_steps"].iloc[1] > 0  # steps from update 0 (no start_updates)
+    assert summary["init"]["learner"] == str(learner)
+    assert summary["init"]["dataset_fingerprint"] == dataset_fingerprint(data)
+    assert summary["target_steps_used"] == 60
+
+
+def test_a_locomotion_transfer_starts_from_a_learner(tmp_path):
+    from rc_offline.data.lerobot_io import write_dataset
+    from rc_offline.envs.rollout import rollout_transitions
+
+    t = rollout_transitions("halfcheetah-v5", "halfcheetah-forward", "random", episodes=2,
+                            seed=0, episode_steps=100)
+    data = write_dataset(t, tmp_path / "halfcheetah-random")
+    spec = PretrainSpec(updates=20, batch_size=32, eval_every=20, eval_episodes=1,
+                        score_episodes=1, checkpoint_every=20)
+    learner = pretrain(str(data), tmp_path / "cheetah", spec, progress=False)
+    config = TransferConfig(source=[str(data)], robot="halfcheetah-gravity-0.5",
+                            task="halfcheetah-forward", init=str(learner), select_steps=10,
+                            **{**TINY_TRANSFER, "eval_episodes": 1})
+    _, summary = run_transfer(config, 0, tmp_path / "run", progress=False, video=False)
+    assert summary["init"]["source_world"] == "halfcheetah-v5/halfcheetah-forward"
+    assert summary["selection"]["steps_used"] == 20 and summary["target_steps_used"] == 60
+
+
+def test_the_final_policy_is_the_better_candidate_of_start_and_end(tmp_path, reacher_learner):
+    """Do no harm: the final actor is the starting one where the start returned more over
+    the same initial states, else the trained one; the candidates' steps are budgeted."""
+    from rc_offline.transfer.rundir import RunDirectory
+    from rc_offline.transfer.single import TransferRun
+
+    data, learner = reacher_learner
+    start_actor = {k: v for k, v in load_file(str(learner / "model.safetensors")).items()
+                   if k.startswith("actor.")}
+    config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                            init=str(learner), select_steps=20, **TINY_TRANSFER)
+    chosen = {}
+    for case, start_return in (("initial", float("inf")), ("final", float("-inf"))):
+        run = TransferRun(config, 0, RunDirectory.create(tmp_path / case), progress=False)
+        run.step()  # the start's candidate episodes run before its first update
+        assert run.selection.steps_used == 20 and run.target_buffer.size >= 20
+        first_states = run.target_buffer.obs[:20:20 // run.selection.episodes].clone()
+        run.selection.initial_return = start_return  # as if the start had returned that
+        while run.updates < config.updates:
+            run.step()
+        assert run.selection.steps_used == 40 and run.target.used == config.budget
+        # the final candidate's episodes began from the start's initial states
+        tail = run.target_buffer.obs[run.target_buffer.size - 20:run.target_buffer.size]
+        assert torch.equal(tail[::20 // run.selection.episodes], first_states)
+        actor = {k: v for k, v in run.agent.state_dict().items() if k.startswith("actor.")}
+        chosen[case] = (run.selection.chosen,
+                        all(torch.equal(actor[k], start_actor[k]) for k in start_actor))
+    assert chosen == {"initial": ("initial", True), "final": ("final", False)}
+
+
+def test_a_learner_that_does_not_fit_the_target_is_refused_in_one_line(reacher_learner, cli):
+    _, learner = reacher_learner
+    cli(["transfer", "--init", learner, "--baseline", "target", "--robot", "hopper-v5",
+         "--task", "hopper-forward", "--budget", "100", "--updates", "10"],
+        "does not fit hopper-v5/hopper-forward", "11")
+    cli(["evaluate", learner, "--robot", "hopper-v5", "--task", "hopper-forward"],
+        "does not fit")
+
+
+def test_a_damaged_learner_is_refused_in_one_line(tmp_path, reacher_learner, cli):
+    import shutil
+
+    _, learner = reacher_learner
+    broken = tmp_path / "broken"
+    shutil.copytree(learner, broken)
+    model = broken / "model.safetensors"
+    raw = bytearray(model.read_bytes())
+    raw[-5] ^= 0xFF  # one flipped bit in a weight: the hash tells
+    model.write_bytes(bytes(raw))
+    cli(["evaluate", broken], "model.safetensors", "SHA-256", "damaged")
+    (broken / "config.json").write_text("{not json")
+    cli(["transfer", "--init", broken, "--updates", "10"], "config.json", "not valid JSON")
+    cli(["transfer", "--init", tmp_path / "missing", "--updates", "10"], "no such learner")
+
+
+def test_a_dataset_given_as_a_learner_is_refused_in_one_line(reacher_learner, cli):
+    data, _ = reacher_learner
+    cli(["transfer", "--init", data, "--source", data, "--updates", "10"],
+        "a dataset, not a learner", "rc-offline pretrain")
+
+
+def test_selection_needs_a_start_and_a_budget_left_to_learn(reacher_learner, cli):
+    data, learner = reacher_learner
+    cli(["transfer", "--source", data, "--select-steps", "10", "--updates", "10"], "--init")
+    cli(["transfer", "--init", learner, "--source", data, "--budget", "100",
+         "--select-steps", "50", "--updates", "10"], "select_steps", "budget of 100")
+
+
+def test_learners_go_to_the_hub_as_model_repos_offline_paths(reacher_learner, capsys, cli):
+    from rc_offline.cli import main
+
+    _, learner = reacher_learner
+    assert main(["push", str(learner), "--repo-id", "someone/arm1", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "https://huggingface.co/someone/arm1" in out and "model.safetensors" in out
+    assert "training/checkpoint.safetensors" not in out  # the resume state stays home
+    cli(["pull", "someone/arm1", "--learner"], "HF_HUB_OFFLINE")
+    cli(["transfer", "--init", "someone/arm1", "--updates", "10"], "no local learner",
+        "rc-offline pull someone/arm1 --learner")

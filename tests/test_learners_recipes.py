@@ -1,0 +1,96 @@
+"""Recipes with ``init: pretrained``: each source dataset's learner is pretrained once (a job
+of the recipe), reused by every variant and seed, found again on a second call, and refused
+in one line when it is not the recipe's (another dataset by fingerprint, other settings)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rc_offline.errors import RcOfflineError
+from rc_offline.experiments import runner
+from rc_offline.experiments.recipes import load_recipe
+from rc_offline.learners.folder import dataset_fingerprint, read_learner
+
+RECIPE = {
+    "id": "tiny-init", "title": "tiny", "description": "transfers from a pretrained start",
+    "algorithm": "single", "targets": [{"robot": "arm2", "task": "manhattan"}],
+    "sources": [{"robot": "arm1", "task": "euclid", "policy": "random", "episodes": 4,
+                 "dataset": "arm1-random"}],
+    "budgets": {"low_r": 40, "high_r": 80},
+    "config": {"updates": 20, "eval_every": 10, "eval_episodes": 2, "batch_size": 32,
+               "start_updates": 5, "classifier_warmup": 5, "init": "pretrained"},
+    "pretrain": {"updates": 20, "eval_every": 20, "eval_episodes": 1, "score_episodes": 2,
+                 "batch_size": 32, "checkpoint_every": 10},
+    "seeds": 2,
+    "variants": {"algo": {"budget": "low_r", "select_steps": 10},
+                 "target": {"baseline": "target", "budget": "low_r", "init": ""}},
+}
+
+
+def load(tmp_path: Path, **changes):
+    data = {**RECIPE, **changes}
+    path = tmp_path / f"{data['id']}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return load_recipe(path, datasets_dir=tmp_path / "datasets",
+                       learners_dir=tmp_path / "learners")
+
+
+def test_a_recipe_pretrains_each_source_once_and_every_variant_starts_from_it(tmp_path):
+    loaded = load(tmp_path)
+    learner = tmp_path / "learners" / "arm1-random"
+    assert set(loaded.learners) == {str(learner)}
+    assert loaded.configs["algo"].init == str(learner) and loaded.configs["target"].init == ""
+    runs, lines = tmp_path / "runs", []
+    result = runner.run_recipe(loaded, runs, jobs=2, log=lines.append,
+                               datasets_dir=tmp_path / "datasets")
+    assert all(r.ok for r in result.results), [r.error for r in result.results]
+    assert sum(ln.startswith("pretraining ") for ln in lines) == 1, lines
+    info = read_learner(learner)
+    assert info.config["updates"] == 20
+    assert info.config["dataset"]["fingerprint"] == dataset_fingerprint(
+        tmp_path / "datasets" / "arm1-random")
+    for seed in (0, 1):
+        summary = json.loads((runs / "tiny-init" / "algo" / f"seed{seed}" /
+                              "summary.json").read_text())
+        assert summary["init"]["learner"] == str(learner)
+    target = json.loads((runs / "tiny-init" / "target" / "seed0" / "summary.json").read_text())
+    assert "init" not in target
+    # a second call finds the learner: nothing is pretrained again
+    lines.clear()
+    more = load(tmp_path, variants={**RECIPE["variants"], "more": {"budget": "high_r"}})
+    todo, _ = runner.plan(more.expand(runs), lines.append)
+    try:
+        runner.ensure_learners(todo, more, lines.append)
+    finally:
+        for job in todo:
+            runner.release_lock(job.spec.out_dir)
+    assert [j.spec.variant for j in todo] == ["more", "more"]
+    assert not any(ln.startswith("pretraining ") for ln in lines), lines
+    # another recipe's settings for the same dataset's learner: refused, before any run
+    other = load(tmp_path, id="other", pretrain={**RECIPE["pretrain"], "updates": 30})
+    with pytest.raises(RcOfflineError, match="not this recipe's learner.*updates"):
+        runner.run_recipe(other, runs, jobs=1, log=lines.append,
+                          datasets_dir=tmp_path / "datasets")
+    assert not any((runs / "other").rglob("summary.json"))
+    # the same folder name for other data: the fingerprint tells
+    from conftest import random_transitions
+
+    from rc_offline.data.lerobot_io import write_dataset
+    from rc_offline.experiments.jobs import learner_mismatch
+    from rc_offline.experiments.recipes import LearnerSpec
+
+    elsewhere = write_dataset(random_transitions(2, seed=7), tmp_path / "elsewhere")
+    spec = LearnerSpec(str(elsewhere), str(learner), tuple(sorted(RECIPE["pretrain"].items())))
+    assert "another dataset" in learner_mismatch(spec)
+
+
+def test_a_recipe_refuses_pretrained_without_one_source_and_unknown_settings(tmp_path):
+    with pytest.raises(RcOfflineError, match="'pretrained' is the learner of the variant's "
+                                             "one source"):
+        load(tmp_path, sources=[], variants={"x": {"budget": "low_r"}})
+    with pytest.raises(RcOfflineError, match="field 'pretrain': unknown setting 'updatez'"):
+        load(tmp_path, pretrain={"updatez": 3})
