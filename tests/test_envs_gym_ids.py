@@ -228,3 +228,21 @@ def test_worlds_command_lists_every_registered_id(capsys):
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
     assert set(listed) == {k for k in gym.registry if k.startswith("rc_offline/")}
     assert listed[:2] == list(rc_offline.ENV_IDS)
+
+
+def test_a_listing_cut_short_by_its_reader_is_no_error():
+    """``rc-offline worlds | head -1``: the reader left before the listing was written; no
+    traceback, exit 0."""
+    import os
+    import subprocess
+    import sys
+
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before the first line: every write meets EPIPE
+    try:
+        proc = subprocess.run([sys.executable, "-m", "rc_offline.cli", "worlds"], stdout=write,
+                              stderr=subprocess.PIPE, timeout=60)
+    finally:
+        os.close(write)
+    err = proc.stderr.decode()
+    assert proc.returncode == 0 and "Traceback" not in err, err

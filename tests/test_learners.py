@@ -215,3 +215,12 @@ def test_learners_go_to_the_hub_as_model_repos_offline_paths(reacher_learner, ca
     cli(["pull", "someone/arm1", "--learner"], "HF_HUB_OFFLINE")
     cli(["transfer", "--init", "someone/arm1", "--updates", "10"], "no local learner",
         "rc-offline pull someone/arm1 --learner")
+
+
+def test_pretrain_refuses_bad_input_in_one_line(reacher_learner, cli):
+    data, learner = reacher_learner
+    cli(["pretrain"], "--source", "--resume")
+    cli(["pretrain", "--source", "nowhere"], "nowhere", "no such dataset")
+    cli(["pretrain", "--source", data, "--out", learner], "already exists", "--overwrite")
+    cli(["pretrain", "--resume", "learners/none"], "no pretraining to resume")
+    cli(["pretrain", "--source", data, "--updates", "0"], "--updates 0")
