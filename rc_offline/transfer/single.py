@@ -157,7 +157,9 @@ def check_same_layout(source: SourceData, layout: WorldLayout, robot) -> None:
 def start_updates(config: TransferConfig) -> int:
     """Updates on source data before the first target step (none for target-only SAC, and
     none from a pretrained start, which has learned the source already)."""
-    return 0 if config.baseline == "target" or config.init else min(config.start_updates, config.updates // 5)
+    if config.baseline == "target" or config.init:
+        return 0
+    return min(config.start_updates, config.updates // 5)
 
 
 def target_steps_due(target: TargetWorld, updates: int, start: int, total_updates: int,
