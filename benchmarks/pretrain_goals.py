@@ -68,13 +68,13 @@ class Evaluations:
         return self.known[key]
 
     def _evaluate(self, path: Path, robot: str, task: str) -> float:
-        from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+        from rc_offline.envs.evaluation import ActorPolicy, evaluate, normalised_score
         from rc_offline.learners.folder import is_learner, load_agent, read_learner
         from rc_offline.transfer.rundir import load_policy
 
         agent = load_agent(read_learner(path)) if is_learner(path) else load_policy(path)
         result = evaluate(ActorPolicy(agent.act), robot, task, self.episodes)
-        score = references(robot, task, self.episodes).score(result.mean_return)
+        score = normalised_score(result.mean_return, robot, task, self.episodes)
         print(f"  evaluated {path} on {robot}/{task}: {score:.1f}", flush=True)
         return score
 
@@ -91,20 +91,95 @@ def shown(values: list[float]) -> str:
     return f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})"
 
 
+def robot_learners(learners: Path, robot: str) -> list[Path]:
+    """The learners of a robot's `medium` data: seed 0's ``<robot>-medium`` and the other
+    pretraining seeds' ``<robot>-medium-s<k>``."""
+    return sorted(p for p in [learners / f"{robot}-medium",
+                              *learners.glob(f"{robot}-medium-s[0-9]*")]
+                  if (p / "config.json").exists())
+
+
 def g1(evals: Evaluations, robots: list[str], learners: Path) -> list[str]:
-    lines = ["| robot | medium policy | pretrained learner | difference | G1 |",
+    lines = ["| robot | medium policy | pretrained learners (seeds) | difference | G1 |",
              "|---|---:|---:|---:|---|"]
     for robot in robots:
         world = (f"{robot}-v5", f"{robot}-forward")
         medium = evals.score(MEDIUM_RUNS[robot], *world)
-        learner = evals.score(learners / f"{robot}-medium", *world)
-        if medium is None or learner is None:
-            lines.append(f"| {robot} | {medium} | {learner} | — | not measured |")
+        scores = [evals.score(p, *world) for p in robot_learners(learners, robot)]
+        if medium is None or not scores:
+            lines.append(f"| {robot} | {_f(medium)} | — | — | not measured |")
             continue
-        verdict = "met (+5)" if learner >= medium + 5 else "met" if learner >= medium else "missed"
-        lines.append(f"| {robot} | {medium:.1f} | {learner:.1f} | {learner - medium:+.1f} | "
+        mean = float(np.mean(scores))
+        verdict = ("a lead (fewer than 3 seeds)" if len(scores) < 3 else
+                   "met (+5)" if mean >= medium + 5 else "met" if mean >= medium else "missed")
+        lines.append(f"| {robot} | {medium:.1f} | {shown(scores)} | {mean - medium:+.1f} | "
                      f"{verdict} |")
     return lines
+
+
+def zero_shot_lines(evals: Evaluations, paths: list[Path]) -> list[str]:
+    """Each policy (run directory or learner folder) on its robot's source world and the
+    four shifts of ODRL's middle level."""
+    lines = ["| policy | " + " | ".join(("none", *KINDS)) + " |", "|---|" + "---:|" * 5]
+    for path in paths:
+        base = _robot_of(path).split("-")[0]
+        worlds = [f"{base}-v5", f"{base}-gravity-0.5", f"{base}-friction-0.5",
+                  f"{base}-kinematic-medium", f"{base}-morph-medium"]
+        scores = [evals.score(path, w, f"{base}-forward") for w in worlds]
+        lines.append(f"| {path} | " + " | ".join(_f(v) for v in scores) + " |")
+    return lines
+
+
+def _robot_of(path: Path) -> str:
+    from rc_offline.config import read_yaml
+
+    if (path / "config.json").exists():
+        return json.loads((path / "config.json").read_text())["dataset"]["robot"]
+    return read_yaml(path / "config.yaml")["robot"]
+
+
+def group_lines(evals: Evaluations, groups: list[Path]) -> list[str]:
+    """Transfers run outside a recipe (``transfer --seeds 0-2 --out DIR``): each group's
+    start, its seeds' final policies and the start the do-no-harm rule kept."""
+    from rc_offline.config import read_yaml
+
+    lines = ["| runs | target | start zero-shot | final (50 ep.) | lowest seed | start kept |",
+             "|---|---|---:|---:|---:|---:|"]
+    for group in groups:
+        runs = sorted(p.parent for p in group.glob("seed*/summary.json"))
+        config = read_yaml(runs[0] / "config.yaml")
+        world = (config["robot"], config["task"])
+        start = evals.score(config["init"], *world) if config.get("init") else None
+        scores = [evals.score(p, *world) for p in runs]
+        kept = sum(_chosen(p) == "initial" for p in runs)
+        lines.append(f"| {group} | {world[0]} | {_f(start)} | {shown(scores)} | "
+                     f"{min(scores):.1f} | {kept} of {len(runs)} |")
+    return lines
+
+
+def _chosen(run: Path) -> str | None:
+    return (json.loads((run / "summary.json").read_text()).get("selection") or {}).get("chosen")
+
+
+def selection_and_compute(runs: Path, recipes: list[str], learners: Path,
+                          robots: list[str]) -> list[str]:
+    """How often the do-no-harm rule kept the start, and the core-hours: each variant's
+    seeds share one single-threaded process, so its seed 0's wall counts once."""
+    kept = total = 0
+    transfer_s = 0.0
+    for recipe in recipes:
+        for variant in load_recipe(recipe).configs:
+            seeds = seeds_of(runs, recipe, variant)
+            chosen = [_chosen(p) for p in seeds]
+            kept += chosen.count("initial")
+            total += sum(c is not None for c in chosen)
+            if seeds:
+                transfer_s += json.loads((seeds[0] / "summary.json").read_text())["wall_s"]
+    pretrain_s = sum(json.loads((p / "config.json").read_text())["wall_s"]
+                     for r in robots for p in robot_learners(learners, r))
+    return [f"the do-no-harm rule kept the starting policy in {kept} of {total} runs",
+            f"transfer processes: {transfer_s / 3600:.2f} core-hours; pretraining of the "
+            f"learners read above: {pretrain_s / 3600:.2f} core-hours"]
 
 
 def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> dict:
@@ -187,9 +262,20 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS[:2]), choices=ROBOTS)
     parser.add_argument("--recipes", nargs="+", default=None,
                         help="ODRL recipes (default: the eight shifts of --robots)")
+    parser.add_argument("--zero-shot", nargs="+", type=Path, default=[], metavar="POLICY",
+                        help="also: these run directories or learner folders on their robot's "
+                        "source world and four shifts")
+    parser.add_argument("--groups", nargs="+", type=Path, default=[], metavar="DIR",
+                        help="also: transfers run outside a recipe (DIR/seed<k>)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     evals = Evaluations(args.cache, args.episodes)
+    if args.zero_shot:
+        print("Zero-shot, 50 episodes:")
+        print("\n".join(zero_shot_lines(evals, args.zero_shot)) + "\n")
+    if args.groups:
+        print("Transfers outside the recipes:")
+        print("\n".join(group_lines(evals, args.groups)) + "\n")
     print("G1, the learner on its own source world:")
     print("\n".join(g1(evals, args.robots, args.learners_dir)))
     recipes = args.recipes or [f"odrl-{r}-{k}" for r in args.robots if r != "walker2d"
@@ -199,6 +285,8 @@ def main() -> None:
     print("\n".join(g2_lines(rows)))
     print("\nG3 and G4:")
     print("\n".join(g3_g4_lines(rows)))
+    print("\n" + "\n".join(selection_and_compute(args.runs_dir, recipes, args.learners_dir,
+                                                  args.robots)))
 
 
 if __name__ == "__main__":

@@ -275,14 +275,12 @@ def needed_learners(todo: list[Job], loaded: LoadedRecipe | None) -> list[Learne
 def learner_mismatch(spec: LearnerSpec) -> str | None:
     """Why the learner folder on disk is not the one ``spec`` pretrains (another dataset,
     by fingerprint, or other settings); None if it is."""
-    import dataclasses as dc
-
     from rc_offline.learners.folder import dataset_fingerprint, read_learner
 
     info = read_learner(spec.path)
     if info.config["dataset"]["fingerprint"] != dataset_fingerprint(Path(spec.source)):
         return f"it was pretrained on another dataset than {spec.source} (fingerprints differ)"
-    stored, wanted = info.config.get("pretrain", {}), dc.asdict(spec.pretrain_spec())
+    stored, wanted = info.config.get("pretrain", {}), dataclasses.asdict(spec.pretrain_spec())
     wrong = [k for k in ("updates", "bc_weight", "batch_size", "init_alpha")
              if stored.get(k) != wanted[k]]
     return f"its settings differ ({', '.join(wrong)})" if wrong else None

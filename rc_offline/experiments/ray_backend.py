@@ -285,7 +285,8 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
         collect_task)
     run = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_task)
     datasets = {str(path): collect.remote(spec, str(path), cwd) for spec, path in missing}
-    collecting = {ref: (path, time.perf_counter()) for path, ref in datasets.items()}
+    # what a preparing task makes (a dataset, a learner) -> (path, start, its verb)
+    collecting = {ref: (path, time.perf_counter(), "collect") for path, ref in datasets.items()}
     for path in datasets:
         log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
     pretrainer = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(
@@ -293,7 +294,7 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
     for spec in learners:  # a source's learner waits for its dataset, the runs for both
         deps = [datasets[spec.source]] if spec.source in datasets else []
         datasets[spec.path] = pretrainer.remote(spec, cwd, *deps)
-        collecting[datasets[spec.path]] = (spec.path, time.perf_counter())
+        collecting[datasets[spec.path]] = (spec.path, time.perf_counter(), "pretrain")
         log(f"pretraining {spec.path} (its own Ray task; the runs that start from it wait "
             "for it)")
     queue, in_flight = deque(groups), {}
@@ -345,11 +346,11 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
     return results
 
 
-def _log_collected(ray: ModuleType, ref, what: tuple[str, float], log: Log) -> None:
-    path, since = what
+def _log_collected(ray: ModuleType, ref, what: tuple[str, float, str], log: Log) -> None:
+    path, since, verb = what
     why = _get(ray, ref)
-    log(f"collected {path} in {time.perf_counter() - since:.0f} s" if not why
-        else f"collecting {path} FAILED: {why}")
+    log(f"{verb}ed {path} in {time.perf_counter() - since:.0f} s" if not why
+        else f"{verb}ing {path} FAILED: {why}")
 
 
 def _get(ray: ModuleType, ref):

@@ -158,16 +158,12 @@ def finish_learner(out: Path, training: Path, spec: PretrainSpec, command: str |
     """Score the trained learner on its source world and write the learner folder."""
     import json
 
-    from rc_offline.agents.sac import SAC
     from rc_offline.config import read_yaml
     from rc_offline.data.buffer import resolve_root
     from rc_offline.data.reading import read_info
-    from rc_offline.transfer.rundir import load_checkpoint
+    from rc_offline.transfer.rundir import load_checkpoint_meta, load_policy
 
-    tensors, meta = load_checkpoint(training)
-    state = {k[6:]: v for k, v in tensors.items() if k.startswith("agent.")}
-    agent = SAC.from_hparams(meta["agent"])
-    agent.load_state_dict(state)
+    agent, meta = load_policy(training), load_checkpoint_meta(training)
     run_config = read_yaml(training / "config.yaml")
     source = run_config["source"][0]
     root = resolve_root(source)
@@ -206,10 +202,10 @@ def _layout(robot: str, task: str):
 
 def source_world_score(agent, robot: str, task: str, episodes: int) -> dict:
     """The learner's deterministic policy on the fixed evaluation set of ``robot/task``."""
-    from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
+    from rc_offline.envs.evaluation import ActorPolicy, evaluate, normalised_score
 
     result = evaluate(ActorPolicy(agent.act), robot, task, episodes)
-    score = references(robot, task, episodes).score(result.mean_return)
+    score = normalised_score(result.mean_return, robot, task, episodes)
     return {"episodes": episodes, "return": round(result.mean_return, 3),
             "return_std": round(result.std_return, 3),
             "score": None if score != score else round(score, 3)}  # NaN: no reference
