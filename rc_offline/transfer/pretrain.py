@@ -29,7 +29,7 @@ from rc_offline.learners.folder import dataset_fingerprint, write_learner
 PRETRAIN_UPDATES = 60_000
 # TD3+BC's balance: its alpha 2.5 on the normalised Q against BC weight 1 is BC weight 0.4
 # against Q here. The transfers' default 2.5 held HalfCheetah at the data's level (33.1 at
-# 10k and 20k updates, 10 episodes); 0.4 reached 34.9 at 30k and kept rising
+# 10k and 20k updates, 10 episodes, one seed); 0.4 reached 34.9 at 30k and kept rising
 PRETRAIN_BC_WEIGHT = 0.4
 SCORE_EPISODES = 50  # the evaluation set every goal is decided on (rc-offline evaluate's)
 ALGORITHM = "sac+bc"  # SAC with the TD3+BC-style term towards the data's actions
