@@ -7,6 +7,8 @@ description: >
 algorithm: single
 sources:
   - {robot: halfcheetah-v5, task: halfcheetah-forward, policy: "run-stochastic:runs/sources/halfcheetah-v5-utd0.25", episodes: 100, dataset: halfcheetah-medium}  # SAC stopped at score 33 (4 target steps per update), sampled
+source_runs:  # trained first where a dataset above is missing and its run is too
+  - {out: runs/sources/halfcheetah-v5-utd0.25, robot: halfcheetah-v5, task: halfcheetah-forward, budget: 960k, updates: 300000, stop_score: 33, seed: 1}  # SAC, 4 world steps per update, stopped at a D4RL-style 'medium' score (568 s here)
 targets:
   - {robot: halfcheetah-gravity-0.5, task: halfcheetah-forward}
 budgets:

@@ -7,6 +7,8 @@ description: >
 algorithm: single
 sources:
   - {robot: hopper-v5, task: hopper-forward, policy: "replay:runs/sources/hopper-v5-utd0.5", dataset: hopper-medium-replay}  # every step of the source SAC's training
+source_runs:  # trained first where a dataset above is missing and its run is too
+  - {out: runs/sources/hopper-v5-utd0.5, robot: hopper-v5, task: hopper-forward, budget: 480k, updates: 300000, stop_score: 33, seed: 0}  # SAC, 2 world steps per update, stopped at a D4RL-style 'medium' score
 targets:
   - {robot: hopper-gravity-0.5, task: hopper-forward}
 budgets:

@@ -7,6 +7,8 @@ description: >
 algorithm: single
 sources:
   - {robot: hopper-v5, task: hopper-forward, policy: "run-stochastic:runs/sources/hopper-v5-utd0.5", episodes: 270, dataset: hopper-medium}  # SAC stopped at score 33 (2 target steps per update), sampled
+source_runs:  # trained first where a dataset above is missing and its run is too
+  - {out: runs/sources/hopper-v5-utd0.5, robot: hopper-v5, task: hopper-forward, budget: 480k, updates: 300000, stop_score: 33, seed: 0}  # SAC, 2 world steps per update, stopped at a D4RL-style 'medium' score
 targets:
   - {robot: hopper-kinematic-medium, task: hopper-forward}
 budgets:

@@ -263,3 +263,31 @@ def test_a_learner_is_pretrained_by_its_own_task_before_the_runs_that_start_from
                           "summary.json").read_text())
     assert summary["init"]["learner"] == str(learner)
     assert summary["selection"]["steps_used"] == 10
+
+
+def test_a_source_run_is_trained_by_its_own_task_before_the_dataset_collected_from_it(
+        ray_address, tmp_path, capfd):
+    """``source_runs`` on Ray: the training, then the collection from it, then the run."""
+    out = tmp_path / "sources" / "hc-tiny"
+    data = {**RECIPE, "id": "tiny-source",
+            "targets": [{"robot": "halfcheetah-gravity-0.5", "task": "halfcheetah-forward"}],
+            "sources": [{"robot": "halfcheetah-v5", "task": "halfcheetah-forward",
+                         "policy": f"run-stochastic:{out}", "episodes": 1}],
+            "source_runs": [{"out": str(out), "robot": "halfcheetah-v5",
+                             "task": "halfcheetah-forward", "budget": 60, "updates": 30,
+                             "start_updates": 10, "eval_every": 30, "eval_episodes": 1,
+                             "checkpoint_every": 30}],
+            "config": {**RECIPE["config"], "eval_episodes": 1, "eval_every": 20},
+            "variants": {"algo": {"budget": "low_r"}}}
+    path = tmp_path / "tiny-source.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--datasets-dir",
+                 str(tmp_path / "datasets"), "--backend", "ray", "--address", ray_address])
+    err = capfd.readouterr().err
+    assert code == 0, err
+    assert "first 1 source run(s) to train and 1 dataset(s) to collect" in err
+    assert f"trained {out} in" in err
+    dataset = tmp_path / "datasets" / "halfcheetah-v5-halfcheetah-forward-run-stochastic-hc-tiny-1"
+    assert err.index(f"trained {out} in") < err.index(f"collected {dataset} in")
+    assert (out / "summary.json").exists()
+    assert (tmp_path / "runs" / "tiny-source" / "algo" / "seed0" / "summary.json").exists()

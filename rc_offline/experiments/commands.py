@@ -10,8 +10,9 @@ from rc_offline.errors import RcOfflineError
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="run every variant and seed of a recipe (resumable)",
-                       description="Run a recipe of SPEC section 6: collects missing source "
-                       "datasets, then runs each variant's seeds in shared processes (the seed "
+                       description="Run a recipe of SPEC section 6: trains the source runs "
+                       "its missing datasets are collected from, collects (imports, pulls) "
+                       "those datasets, pretrains its learners, then runs each variant's seeds in shared processes (the seed "
                        "axis; with --backend ray: a Ray task per run) into "
                        "runs/<recipe>/<variant>/seed<k>/. "
                        "Finished runs are skipped, interrupted ones resumed; a second `run` "
@@ -91,6 +92,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         learners = sorted({s.config.init for s in specs} & set(loaded.learners))
         print(f"{loaded.id}: {len(specs)} runs" + (
             f"; learners pretrained once if missing: {', '.join(learners)}" if learners else ""))
+        for line in _made_first(loaded, specs, args.datasets_dir):
+            print(line)
         return 0
     if args.address and args.backend != "ray":
         raise RcOfflineError("--address names a Ray cluster; add --backend ray")
@@ -111,6 +114,29 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise RcOfflineError(f"{len(result.failed)} run(s) failed, e.g. {first.spec.label}: "
                              f"{first.error} (log {first.spec.out_dir}.log)")
     return 0
+
+
+def _made_first(loaded, specs, datasets_dir: Path) -> list[str]:
+    """What a run of ``specs`` makes before its first run: source runs, then datasets."""
+    from rc_offline.experiments.jobs import (
+        Job,
+        missing_datasets,
+        needed_source_runs,
+        needed_sources,
+    )
+
+    jobs = [Job(s, "start", s.out_dir) for s in specs]
+    missing = missing_datasets(loaded, needed_sources(jobs, loaded), datasets_dir)
+    lines = []
+    for run in needed_source_runs(loaded, missing):
+        if not (run.out_dir / "summary.json").exists():
+            c = run.config
+            stop = f", until score {c.stop_score:g}" if c.stop_score is not None else ""
+            lines.append(f"first: train {run.out_dir} ({c.robot}/{c.task}, up to {c.updates} "
+                         f"updates{stop}, seed {run.seed})")
+    verbs = {"collect": "collect", "minari": "import", "repo_id": "pull"}
+    lines += [f"first: {verbs[spec.origin]} {path}" for spec, path in missing]
+    return lines
 
 
 def cmd_report(args: argparse.Namespace) -> int:

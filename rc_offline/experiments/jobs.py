@@ -15,6 +15,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -93,7 +94,9 @@ HOW_NOT_WHAT = {"threads"}
 
 
 # settings whose default changed to a value meaning the same: (old default, new default)
-LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", "")}
+# (a run older than a setting stores no value for it: None)
+LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", ""),
+                   "init": (None, ""), "select_steps": (None, 0)}
 
 
 def _same_setting(key: str, stored, wanted) -> bool:
@@ -173,7 +176,7 @@ def check_algorithms(jobs: list[Job]) -> None:
 # -- datasets ---------------------------------------------------------------------------------
 def _dataset_mismatch(spec: DatasetSpec, path: Path) -> str | None:
     meta_path = path / "meta" / "rc_offline.json"
-    if not meta_path.exists():
+    if spec.origin != "collect" or not meta_path.exists():  # brought in: it is what it is
         return None
     try:
         meta = json.loads(meta_path.read_text())
@@ -198,6 +201,9 @@ def missing_datasets(loaded: LoadedRecipe, needed: set[str],
     for spec, path in loaded.datasets(datasets_dir):
         if str(path) not in needed:
             continue
+        if spec.origin == "folder" and not path.exists():
+            raise RcOfflineError(f"{path}: recipe {loaded.id} reads this dataset folder, which "
+                                 "does not exist; fix 'folder' or collect it there")
         if path.exists():
             wrong = _dataset_mismatch(spec, path)
             if wrong:
@@ -209,10 +215,14 @@ def missing_datasets(loaded: LoadedRecipe, needed: set[str],
 
 
 def collect_dataset(spec: DatasetSpec, path: Path, log: Log = _stderr) -> None:
-    """Collect one source dataset (under its writer lock: another runner may be at it)."""
+    """Collect one source dataset (under its writer lock: another runner may be at it), or
+    bring in one that exists elsewhere (a Minari id, a Hub repo id)."""
     from rc_offline.data.lerobot_io import write_dataset, writer_lock
     from rc_offline.envs.rollout import rollout_transitions
 
+    if spec.origin != "collect":
+        _bring_in(spec, path, log)
+        return
     _check_source_run(spec, path)
     start = time.perf_counter()
     if spec.replay_run is not None:
@@ -235,16 +245,85 @@ def collect_dataset(spec: DatasetSpec, path: Path, log: Log = _stderr) -> None:
     log(f"collected {path} in {time.perf_counter() - start:.0f} s")
 
 
+def _bring_in(spec: DatasetSpec, path: Path, log: Log) -> None:
+    """A recipe's Minari or Hub dataset, written into ``path`` once (never half-written)."""
+    start = time.perf_counter()
+    if spec.origin == "minari":
+        from rc_offline.data.minari_io import import_minari
+
+        log(f"importing {path} (the local Minari dataset {spec.minari})")
+        import_minari(spec.minari, path)
+        log(f"imported {path} in {time.perf_counter() - start:.0f} s")
+    else:
+        from rc_offline.data.hub import pull
+
+        log(f"pulling {path} (the Hub dataset {spec.repo_id})")
+        pull(spec.repo_id, out=path)
+        log(f"pulled {path} in {time.perf_counter() - start:.0f} s")
+
+
 def _check_source_run(spec: DatasetSpec, path: Path) -> None:
     """A dataset made from a trained run needs that run: say how to train it."""
     run = spec.run_policy
     if run is None or (Path(run) / "checkpoint.safetensors").exists():
         return
     raise RcOfflineError(
-        f"{path}: missing, and its source run {run} is not trained yet; train it first "
+        f"{path}: missing, and its source run {run} is not trained yet; add it to the "
+        "recipe's 'source_runs' (robot, task, budget, updates, stop_score) or train it first "
         f"(rc-offline transfer --baseline target --robot {spec.robot} --task {spec.task} "
         f"--budget 240k --updates 300000 --stop-score 33 --out {run}; docs/RESULTS.md, "
         "'Source policies and D4RL-style datasets')")
+
+
+# -- source runs --------------------------------------------------------------------------
+def needed_source_runs(loaded: LoadedRecipe,
+                       missing: list[tuple[DatasetSpec, Path]]) -> list[RunSpec]:
+    """The recipe's source runs that a missing dataset is collected from (finished or not)."""
+    wanted = {str(Path(spec.run_policy)) for spec, _ in missing if spec.run_policy}
+    return [run for run in loaded.source_runs() if str(run.out_dir) in wanted]
+
+
+def plan_source_runs(loaded: LoadedRecipe, missing: list[tuple[DatasetSpec, Path]],
+                     log: Log = _stderr) -> list[Job]:
+    """Jobs for the needed source runs not finished yet (their locks taken: release them).
+    One another runner is training is waited for."""
+    specs = needed_source_runs(loaded, missing)
+    while True:
+        todo, counts = plan(specs, log=lambda line: None if "locked" in line else log(line))
+        if not counts["locked"]:
+            return todo
+        for job in todo:  # try again once the other runner is done
+            release_lock(job.spec.out_dir)
+        log(f"waiting for {counts['locked']} source run(s) another runner is training")
+        time.sleep(5)
+
+
+def train_source_run(job: Job, log: Log = _stderr) -> None:
+    """Train (or resume) one source run in a child process whose progress bar is this
+    terminal's; a failure is one line (the child's own error is printed above it)."""
+    run, config = job.spec.out_dir, job.spec.config
+    stop = f", until score {config.stop_score:g}" if config.stop_score is not None else ""
+    log(f"{'resuming' if job.mode == 'resume' else 'training'} source run {run} "
+        f"({config.robot}/{config.task}, up to {config.updates} updates{stop}; the datasets "
+        "are collected from it)")
+    start = time.perf_counter()
+    argv = [a for a in transfer_args(job) if a != "--quiet"]
+    child = subprocess.Popen([sys.executable, "-m", "rc_offline.cli", *argv],
+                             env=child_env(1), stdin=subprocess.DEVNULL)
+    try:
+        code = child.wait()
+    except BaseException:  # Ctrl-C (the child got it too) or a kill: let it checkpoint
+        child.send_signal(signal.SIGINT)
+        try:
+            child.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+        raise
+    if code or not (run / "summary.json").exists():
+        raise RcOfflineError(f"source run {run} failed (exit {code}, its error above); "
+                             "rc-offline run again resumes it from its last checkpoint")
+    log(f"trained {run} in {time.perf_counter() - start:.0f} s")
 
 
 def ensure_datasets(loaded: LoadedRecipe, needed: set[str], datasets_dir: str | Path = "datasets",

@@ -19,6 +19,10 @@ Datasets. A missing source dataset is collected by its own task; each run that r
 the collection's ObjectRef as an argument, so Ray starts the run only once the dataset is on
 disk (and fails it with the collection's error if collecting failed).
 
+Source runs. A dataset collected from a source policy the recipe trains (``source_runs``)
+waits for that training, its own task (a run like any other: resumed from its checkpoint when
+its worker dies).
+
 Learners. A learner the runs start from (``init: pretrained``) is pretrained by its own task,
 after its dataset's collection where that is missing too; the runs get its ObjectRef as
 their datasets' (a pretraining killed with its worker resumes from its checkpoint).
@@ -168,8 +172,19 @@ def _attempt(board, label: str) -> int:
 
 
 # -- tasks (run in Ray workers) ------------------------------------------------------------------
-def collect_task(spec: DatasetSpec, path: str, cwd: str) -> str:
-    """Collect one source dataset; "" when it is on disk, else the one-line reason."""
+def train_task(group: JobGroup, cwd: str, board) -> str:
+    """Train one source run (a dataset's behaviour policy); "" when it finished, else the
+    one-line reason."""
+    failed = [r for r in run_task(group, cwd, board) if not r.ok]
+    return f"source run {failed[0].spec.out_dir}: {failed[0].error}" if failed else ""
+
+
+def collect_task(spec: DatasetSpec, path: str, cwd: str, *trainings: str) -> str:
+    """Collect one source dataset (after the training of its source run, if any); "" when it
+    is on disk, else the one-line reason."""
+    failed = [t for t in trainings if t]
+    if failed:
+        return failed[0]
     try:
         os.chdir(cwd)
         collect_dataset(spec, Path(path), log=lambda line: None)
@@ -255,7 +270,8 @@ def _failed(group: JobGroup, error: str, attempt: int = 0) -> list[RunResult]:
 def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address: str | None,
             jobs: int | None, gpus_per_run: float, log: Log,
             seeds_per_process: int = 1,
-            learners: list[LearnerSpec] | None = None) -> list[RunResult]:
+            learners: list[LearnerSpec] | None = None,
+            trainings: list[Job] | None = None) -> list[RunResult]:
     """Run ``todo`` as Ray tasks after collecting ``missing`` datasets; results in the order
     they finished. With ``address``, ``jobs`` caps the tasks in flight. A task holds
     ``seeds_per_process`` seeds of one variant, stepped together on its one CPU."""
@@ -273,20 +289,33 @@ def execute(todo: list[Job], missing: list[tuple[DatasetSpec, Path]], *, address
         # one torch thread per task: Ray packs tasks onto every CPU, so none is left over
         groups = group_jobs(todo, seeds_per_process, cpus, threads=1)
         return _drive(ray, groups, missing, min(cpus, cap or cpus), cap, gpus_per_run, log,
-                      learners or [])
+                      learners or [], trainings or [])
 
 
 def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetSpec, Path]],
            slots: int, cap: int | None, gpus_per_run: float, log: Log,
-           learners: list[LearnerSpec]) -> list[RunResult]:
+           learners: list[LearnerSpec], trainings: list[Job]) -> list[RunResult]:
     cwd = os.getcwd()
     board = ray.remote(num_cpus=0)(RunBoard).remote()
     collect = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(
         collect_task)
     run = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(run_task)
-    datasets = {str(path): collect.remote(spec, str(path), cwd) for spec, path in missing}
-    # what a preparing task makes (a dataset, a learner) -> (path, start, its verb)
-    collecting = {ref: (path, time.perf_counter(), "collect") for path, ref in datasets.items()}
+    train = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(train_task)
+    made = {str(job.spec.out_dir): train.remote(JobGroup([job]), cwd, board) for job in trainings}
+    # what a preparing task makes (a source run, a dataset, a learner) -> (path, start, verb)
+    collecting = {ref: (path, time.perf_counter(), "train") for path, ref in made.items()}
+    for path in made:
+        log(f"training source run {path} (its own Ray task; the datasets collected from it "
+            "wait for it)")
+
+    def trained(spec: DatasetSpec) -> list:
+        run_dir = str(Path(spec.run_policy)) if spec.run_policy else None
+        return [made[run_dir]] if run_dir in made else []
+
+    datasets = {str(path): collect.remote(spec, str(path), cwd, *trained(spec))
+                for spec, path in missing}
+    collecting.update({ref: (path, time.perf_counter(), "collect")
+                       for path, ref in datasets.items()})
     for path in datasets:
         log(f"collecting {path} (its own Ray task; the runs that read it wait for it)")
     pretrainer = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(

@@ -33,12 +33,17 @@ PRETRAINED = "pretrained"  # init: pretrained -- the learner pretrained on the v
 LEARNERS_DIR = "learners"
 
 
+DATASET_ORIGINS = ("minari", "repo_id", "folder")  # a dataset that exists elsewhere
+
+
 @dataclasses.dataclass(frozen=True)
 class DatasetSpec:
-    """A source dataset: collected with a behaviour policy if it is not on disk yet."""
+    """A source dataset: collected with a behaviour policy if it is not on disk yet, or one
+    that exists elsewhere (a local Minari id, a Hub repo id, a folder), brought in as is."""
 
-    robot: str = spec("robot card the data was collected on")
-    task: str = spec("task card (reward, goals) the data was collected on")
+    robot: str = spec("robot card the data is collected on (a minari, repo_id or folder "
+                      "dataset names its own)", "")
+    task: str = spec("task card (reward, goals) the data is collected on", "")
     policy: str = spec("behaviour policy: expert, noisy-expert, mixed, random, zero, human-like, "
                        "expert-any-branch, noisy-expert-any-branch, mixed-any-branch "
                        "(either elbow branch), *-minus-branch (either, the minus one in 65% "
@@ -50,16 +55,43 @@ class DatasetSpec:
                          "1000; unused by replay:RUN)", DEFAULT_EPISODES, min=1)
     seed: int = spec("collection seed", 0, min=0)
     dataset: str = spec("the folder name under datasets/ (default: made from robot, task, "
-                        "policy, episodes and seed), e.g. hopper-medium", "")
+                        "policy, episodes and seed, or from the minari or repo id), e.g. "
+                        "hopper-medium", "")
+    minari: str = spec("a local Minari dataset id, e.g. mujoco/halfcheetah/medium-v0, imported "
+                       "into datasets/ on first use (its cards: rc-offline's metadata, else "
+                       "the Gymnasium env its spec names)", "")
+    repo_id: str = spec("a LeRobot dataset on the Hugging Face Hub (USER/NAME), pulled into "
+                        "datasets/ on first use", "")
+    folder: str = spec("an existing LeRobot dataset folder, read where it is", "")
+
+    def validate(self) -> None:
+        given = [k for k in DATASET_ORIGINS if getattr(self, k)]
+        if len(given) > 1:
+            raise ValueError(f"give one of minari, repo_id and folder, got {' and '.join(given)}")
+        if given and (self.robot or self.task):
+            raise ValueError(f"a {given[0]} dataset names its own robot and task cards; drop "
+                             "'robot' and 'task'")
+        if not given and not (self.robot and self.task):
+            raise ValueError("give 'robot' and 'task' (to collect the dataset), or one of "
+                             "'minari', 'repo_id', 'folder' (a dataset that exists)")
+
+    @property
+    def origin(self) -> str:
+        """How the dataset gets on disk: "collect", "minari", "repo_id" or "folder"."""
+        return next((k for k in DATASET_ORIGINS if getattr(self, k)), "collect")
 
     @property
     def replay_run(self) -> str | None:
         """RUN of a ``replay:RUN`` source, else None."""
-        return self.policy[len(REPLAY_PREFIX):] if self.policy.startswith(REPLAY_PREFIX) else None
+        if self.origin != "collect" or not self.policy.startswith(REPLAY_PREFIX):
+            return None
+        return self.policy[len(REPLAY_PREFIX):]
 
     @property
     def run_policy(self) -> str | None:
         """The run directory a ``run:``/``run-stochastic:``/``replay:`` source needs."""
+        if self.origin != "collect":
+            return None
         for prefix in ("run:", "run-stochastic:", REPLAY_PREFIX):
             if self.policy.startswith(prefix):
                 return self.policy[len(prefix):]
@@ -68,10 +100,17 @@ class DatasetSpec:
     @property
     def name(self) -> str:
         """``dataset``, else ``<robot>-<task>-<policy>[-<episodes>][-s<seed>]`` (defaults
-        left out)."""
+        left out), the Minari id with ``-`` for ``/``, the repo's or the folder's name."""
         if self.dataset:
             return self.dataset
-        name = f"{self.robot}-{self.task}-{self.policy}"
+        if self.minari:
+            return self.minari.replace("/", "-")
+        if self.repo_id or self.folder:
+            return Path(self.repo_id or self.folder).name
+        policy = self.policy
+        if self.run_policy is not None:  # run-stochastic:runs/sources/x -> run-stochastic-x
+            policy = f"{policy.split(':', 1)[0]}-{Path(self.run_policy).name}"
+        name = f"{self.robot}-{self.task}-{policy}"
         if self.episodes != DEFAULT_EPISODES:
             name += f"-{self.episodes}"
         if self.seed != 0:
@@ -79,7 +118,44 @@ class DatasetSpec:
         return name
 
     def path(self, datasets_dir: str | Path = "datasets") -> Path:
-        return Path(datasets_dir) / self.name
+        return Path(self.folder) if self.folder else Path(datasets_dir) / self.name
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceRun:
+    """A source policy the recipe trains when a dataset it collects from it is missing: SAC
+    on the source world alone (``rc-offline transfer --baseline target``), resumable."""
+
+    out: str = spec("the run directory, as the datasets' policy names it (run-stochastic:OUT, "
+                    "replay:OUT), e.g. runs/sources/hopper-v5-utd0.5")
+    robot: str = spec("robot card it trains on")
+    task: str = spec("task card (its reward)")
+    budget: Any = spec("world steps, e.g. 480k (2 per update)")
+    updates: int = spec("SAC updates at most", min=1)
+    stop_score: float | None = spec("end at the first evaluation scoring this much (33: a "
+                                    "D4RL-style 'medium' policy); null: every update", None)
+    seed: int = spec("training seed", 0, min=0)
+    start_updates: int = spec("updates on random actions first (SAC's warm-up)", 1000, min=0)
+    eval_every: int = spec("updates between evaluations", 5000, min=1)
+    eval_episodes: int = spec("episodes per evaluation", 5, min=1)
+    checkpoint_every: int = spec("updates between checkpoints (for resuming)", 5000, min=1)
+
+    def config(self, where: str) -> TransferConfig:
+        fields = dataclasses.asdict(self)
+        del fields["out"], fields["seed"]
+        fields["budget"] = _steps(self.budget, f"{where}: field 'budget'")
+        return TransferConfig.from_dict({"baseline": "target", **fields}, where)
+
+    def run_spec(self, recipe_id: str, where: str) -> RunSpec:
+        return RunSpec(recipe_id, "source-run", self.seed, self.config(where), Path(self.out),
+                       title=f"source run {self.out}")
+
+
+def _steps(value: Any, where: str) -> int:
+    try:
+        return parse_budget(value)
+    except RcOfflineError as err:
+        raise RcOfflineError(f"{where}: {err}") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,7 +188,11 @@ class Recipe:
     algorithm: str = spec("single (Alg. 1), cotrain (Alg. 2) or multi (Alg. 3)",
                           choices=("single", "cotrain", "multi"))
     sources: list[DatasetSpec] = spec("source datasets (each robot, task, policy, episodes, "
-                                      "seed); variants pick them by name", [])
+                                      "seed; or a minari id, repo id or folder); variants "
+                                      "pick them by name", [])
+    source_runs: list[SourceRun] = spec("source policies trained first when a dataset collected "
+                                        "from one (run-stochastic:OUT, replay:OUT) is missing",
+                                        [])
     targets: list[World] = spec("target world(s); the first is the default of every variant")
     variants: dict = spec("variant name -> TransferConfig overrides (budget/updates may name "
                           "a budget: low_r, high_r)")
@@ -148,6 +228,9 @@ class Recipe:
         names = [s.name for s in self.sources]
         if len(set(names)) != len(names):
             raise ValueError("field 'sources' lists the same dataset twice")
+        outs = [str(Path(r.out)) for r in self.source_runs]
+        if len(set(outs)) != len(outs):
+            raise ValueError("field 'source_runs' lists the same run twice")
         for name, overrides in self.variants.items():
             if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
                 raise ValueError(f"variant {name!r}: names are lower-case letters, digits and _")
@@ -184,10 +267,11 @@ class RunSpec:
     seed: int
     config: TransferConfig
     out_dir: Path
+    title: str = ""  # what the logs call it, where not <recipe>/<variant>/seed<k>
 
     @property
     def label(self) -> str:
-        return f"{self.recipe_id}/{self.variant}/seed{self.seed}"
+        return self.title or f"{self.recipe_id}/{self.variant}/seed{self.seed}"
 
 
 # -- loading ----------------------------------------------------------------------------------
@@ -254,6 +338,11 @@ class LoadedRecipe:
     def datasets(self, datasets_dir: str | Path = "datasets") -> list[tuple[DatasetSpec, Path]]:
         return [(s, s.path(datasets_dir)) for s in self.recipe.sources]
 
+    def source_runs(self) -> list[RunSpec]:
+        """The runs of the recipe's ``source_runs`` (a training each, seed as given)."""
+        return [r.run_spec(self.id, f"{self.path}: field 'source_runs'[{i}]")
+                for i, r in enumerate(self.recipe.source_runs)]
+
 
 def shortened(config: TransferConfig, updates: int) -> TransferConfig:
     """The same run with ``updates`` updates; schedule fields scale with it."""
@@ -277,7 +366,9 @@ def load_recipe(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR,
     settings = tuple(sorted(recipe.pretrain.items()))
     learners = {c.init: LearnerSpec(c.source[0], c.init, settings) for name, c in configs.items()
                 if _init_of(recipe, name) == PRETRAINED}
-    return LoadedRecipe(recipe, path, configs, learners)
+    loaded = LoadedRecipe(recipe, path, configs, learners)
+    loaded.source_runs()  # their settings resolve, or the recipe fails here with one line
+    return loaded
 
 
 def _init_of(recipe: Recipe, variant: str):
@@ -289,8 +380,9 @@ def _check_cards(recipe: Recipe, path: Path) -> None:
     from rc_offline.cards import check_pair, list_cards, load_robot, load_task
 
     robots, tasks = list_cards("robots"), list_cards("tasks")
-    worlds = [("sources", i, s) for i, s in enumerate(recipe.sources)] + \
-             [("targets", i, t) for i, t in enumerate(recipe.targets)]
+    worlds = [("sources", i, s) for i, s in enumerate(recipe.sources) if s.origin == "collect"] + \
+             [("targets", i, t) for i, t in enumerate(recipe.targets)] + \
+             [("source_runs", i, r) for i, r in enumerate(recipe.source_runs)]
     for field, i, w in worlds:
         if w.robot not in robots:
             raise RcOfflineError(f"{path}: field '{field}'[{i}]: unknown robot {w.robot!r} "
@@ -308,6 +400,9 @@ def _check_cards(recipe: Recipe, path: Path) -> None:
         if s.dataset and not SAFE_DATASET.fullmatch(s.dataset):
             raise RcOfflineError(f"{path}: field 'sources'[{i}]: dataset {s.dataset!r} must be "
                                  "a folder name (letters, digits, ., _ and -)")
+        _check_origin(s, f"{path}: field 'sources'[{i}]")
+        if s.origin != "collect":
+            continue
         if s.run_policy is not None:
             if not s.run_policy:
                 raise RcOfflineError(f"{path}: field 'sources'[{i}]: policy {s.policy!r} names "
@@ -316,6 +411,24 @@ def _check_cards(recipe: Recipe, path: Path) -> None:
         if s.policy not in BEHAVIOUR_POLICIES:
             raise RcOfflineError(f"{path}: field 'sources'[{i}]: unknown policy {s.policy!r} "
                                  f"({suggest(s.policy, list(BEHAVIOUR_POLICIES))})")
+
+
+def _check_origin(source: DatasetSpec, where: str) -> None:
+    """A minari or repo id that cannot be one, said when the recipe is read."""
+    if source.minari:
+        from rc_offline.data.minari_io import check_dataset_id
+
+        try:
+            check_dataset_id(source.minari)
+        except RcOfflineError as err:
+            raise RcOfflineError(f"{where}: {err}") from None
+    if source.repo_id:
+        from rc_offline.data.lerobot_io import check_repo_id
+
+        try:
+            check_repo_id(source.repo_id)
+        except RcOfflineError as err:
+            raise RcOfflineError(f"{where}: {err}") from None
 
 
 def _budget_value(recipe: Recipe, value: Any, where: str) -> Any:

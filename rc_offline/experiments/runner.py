@@ -56,11 +56,13 @@ from rc_offline.experiments.jobs import (
     needed_sources,
     partial_path,
     plan,
+    plan_source_runs,
     release_lock,
     run_in_this_process,
     run_lock_path,
     run_result,
     thread_share,
+    train_source_run,
     transfer_args,
     transfer_argv,
 )
@@ -161,19 +163,26 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                  for s in specs]
     todo, counts = plan(specs, log)
     results: list[RunResult] = []
+    trainings: list[Job] = []
     try:
         check_algorithms(todo)
         needed = needed_sources(todo, loaded)
+        missing = missing_datasets(loaded, needed, datasets_dir)
+        trainings = plan_source_runs(loaded, missing, log)  # what the missing are made from
         if backend == "ray":
-            missing = missing_datasets(loaded, needed, datasets_dir)
+            first = [f"{len(trainings)} source run(s) to train"] * bool(trainings) + \
+                [f"{len(missing)} dataset(s) to collect"] * bool(missing)
+            before = f", first {' and '.join(first)}" if first else ""
             log(f"{loaded.id}: {_plan_line(specs, counts)}; on Ray"
-                f"{f' at {address}' if address else ' (local instance)'}"
-                f"{f', {len(missing)} dataset(s) to collect first' if missing else ''}")
+                f"{f' at {address}' if address else ' (local instance)'}{before}")
             results = ray_backend.execute(todo, missing, address=address, jobs=jobs,
                                           gpus_per_run=gpus_per_run, log=log,
                                           seeds_per_process=seeds_per_process or 1,
-                                          learners=needed_learners(todo, loaded))
+                                          learners=needed_learners(todo, loaded),
+                                          trainings=trainings)
         else:
+            for job in trainings:
+                train_source_run(job, log)
             ensure_datasets(loaded, needed, datasets_dir, log)
             ensure_learners(todo, loaded, log)
             jobs = jobs or 1
@@ -181,7 +190,7 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
                 "a time")
             results = _execute(todo, jobs, log, seeds_per_process, threads)
     finally:
-        for job in todo:
+        for job in [*todo, *trainings]:
             release_lock(job.spec.out_dir)
     return RecipeResult(loaded.id, counts, results)
 
