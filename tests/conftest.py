@@ -252,3 +252,46 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     3.8 groups by renaming node ids, which pytest 9.2 no longer reads, so its groups split.)"""
     if hasattr(config, "workerinput"):  # a plain run keeps the collection order
         items.sort(key=lambda item: "ray_address" not in item.fixturenames)  # stable sort
+
+
+def gymnasium_minari(dataset_id: str, env_id: str = "Reacher-v5", episodes: int = 2,
+                     steps: int = 50, observation_dim: int | None = None,
+                     with_env: bool = True):
+    """A Minari dataset of random-action rollouts of Gymnasium's ``env_id``, written as a
+    Minari user would (``create_dataset_from_buffers``, no rc-offline metadata; the first
+    ``observation_dim`` numbers of each observation); returns (dataset, what was recorded:
+    obs, action, reward per episode)."""
+    import warnings
+
+    import gymnasium as gym
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    env = gym.make(env_id)
+    width = env.action_space.shape[0]
+    rng = np.random.default_rng(0)
+    buffers, seen = [], {"obs": [], "action": [], "reward": []}
+    for e in range(episodes):
+        obs = [env.reset(seed=e)[0]]
+        acts, rews = [], []
+        for _ in range(steps):
+            a = rng.uniform(-1, 1, width).astype(np.float32)
+            o, r, _, _, _ = env.step(a)
+            obs.append(o)
+            acts.append(a)
+            rews.append(r)
+        obs_arr = np.asarray(obs)[:, :observation_dim]
+        buffers.append(EpisodeBuffer(id=e, observations=obs_arr, actions=np.asarray(acts),
+                                     rewards=rews, terminations=[False] * steps,
+                                     truncations=[False] * (steps - 1) + [True]))
+        seen["obs"].append(obs_arr)
+        seen["action"].append(np.asarray(acts))
+        seen["reward"].append(np.asarray(rews))
+    space = gym.spaces.Box(-np.inf, np.inf, (buffers[0].observations.shape[1],), np.float64)
+    with warnings.catch_warnings():  # minari's reminders of fields left empty
+        warnings.simplefilter("ignore", UserWarning)
+        ds = minari.create_dataset_from_buffers(
+            dataset_id, buffers, env=env_id if with_env else None, observation_space=space,
+            action_space=gym.spaces.Box(-1.0, 1.0, (width,), np.float32),
+            algorithm_name="random", data_format="arrow")
+    return ds, seen

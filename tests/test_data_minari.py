@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 import shutil
-import warnings
 
 import numpy as np
 import pytest
 import torch
+from conftest import gymnasium_minari
 
 from rc_offline.cli import main
 from rc_offline.data.buffer import load_dataset
@@ -26,47 +26,11 @@ def minari_root(tmp_path, monkeypatch):
 
 
 
-def env_action_space():
-    import gymnasium as gym
-
-    return gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-
-
 def gym_reacher_minari(dataset_id: str, episodes: int = 2, steps: int = 50,
                        observation_dim: int = 10, with_env: bool = True):
-    """A Minari dataset of Gymnasium Reacher-v5 rollouts, written as a Minari user would
-    (``create_dataset_from_buffers``); returns (dataset, observations, actions, rewards)."""
-    import gymnasium as gym
-    import minari
-    from minari.data_collector.episode_buffer import EpisodeBuffer
-
-    env = gym.make("Reacher-v5")
-    rng = np.random.default_rng(0)
-    buffers, seen = [], {"obs": [], "action": [], "reward": []}
-    for e in range(episodes):
-        obs = [env.reset(seed=e)[0]]
-        acts, rews = [], []
-        for _ in range(steps):
-            a = rng.uniform(-1, 1, 2).astype(np.float32)
-            o, r, _, _, _ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(r)
-        obs_arr = np.asarray(obs)[:, :observation_dim]
-        buffers.append(EpisodeBuffer(id=e, observations=obs_arr, actions=np.asarray(acts),
-                                     rewards=rews, terminations=[False] * steps,
-                                     truncations=[False] * (steps - 1) + [True]))
-        seen["obs"].append(obs_arr)
-        seen["action"].append(np.asarray(acts))
-        seen["reward"].append(np.asarray(rews))
-    space = gym.spaces.Box(-np.inf, np.inf, (observation_dim,), np.float64)
-    with warnings.catch_warnings():  # minari's reminders of fields left empty
-        warnings.simplefilter("ignore", UserWarning)
-        ds = minari.create_dataset_from_buffers(
-            dataset_id, buffers, env="Reacher-v5" if with_env else None,
-            observation_space=space, action_space=env_action_space(),
-            algorithm_name="random", data_format="arrow")
-    return ds, seen
+    """A Minari dataset of Gymnasium Reacher-v5 rollouts; returns (dataset, seen)."""
+    return gymnasium_minari(dataset_id, "Reacher-v5", episodes, steps, observation_dim,
+                            with_env)
 
 
 def test_round_trip_is_exact(small_dataset, tmp_path, minari_root):

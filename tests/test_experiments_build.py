@@ -10,12 +10,11 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
+from conftest import gymnasium_minari
 
 from rc_offline.cli import main
 from rc_offline.data.buffer import load_dataset
@@ -109,38 +108,9 @@ def test_a_dataset_from_a_run_the_recipe_does_not_train_says_how(tmp_path, capfd
         (tmp_path / "runs").rglob("summary.json"))
 
 
-def halfcheetah_minari(dataset_id: str, episodes: int = 2, steps: int = 40) -> None:
-    """A Minari dataset of Gymnasium HalfCheetah-v5 rollouts, recorded as a Minari user
-    would (no rc-offline metadata: its env spec names the world)."""
-    import gymnasium as gym
-    import minari
-    from minari.data_collector.episode_buffer import EpisodeBuffer
-
-    env = gym.make("HalfCheetah-v5")
-    rng = np.random.default_rng(0)
-    buffers = []
-    for e in range(episodes):
-        obs = [env.reset(seed=e)[0]]
-        acts, rews = [], []
-        for _ in range(steps):
-            a = rng.uniform(-1, 1, 6).astype(np.float32)
-            o, r, _, _, _ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(r)
-        buffers.append(EpisodeBuffer(id=e, observations=np.asarray(obs), actions=np.asarray(acts),
-                                     rewards=rews, terminations=[False] * steps,
-                                     truncations=[False] * (steps - 1) + [True]))
-    with warnings.catch_warnings():  # minari's reminders of fields left empty
-        warnings.simplefilter("ignore", UserWarning)
-        minari.create_dataset_from_buffers(
-            dataset_id, buffers, env="HalfCheetah-v5", observation_space=env.observation_space,
-            action_space=env.action_space, algorithm_name="random", data_format="arrow")
-
-
 def test_a_recipe_names_a_minari_id_and_needs_no_cards(tmp_path, monkeypatch, capfd):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    halfcheetah_minari("mujoco/halfcheetah/medium-v0")
+    gymnasium_minari("mujoco/halfcheetah/medium-v0", "HalfCheetah-v5", steps=40)
     path = recipe(tmp_path, [{"minari": "mujoco/halfcheetah/medium-v0"}])
     loaded = load_recipe(path, datasets_dir=tmp_path / "datasets")
     imported = tmp_path / "datasets" / "mujoco-halfcheetah-medium-v0"
