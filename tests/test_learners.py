@@ -5,6 +5,7 @@ do-no-harm selection between the starting policy and the final one."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 import pandas as pd
@@ -28,6 +29,23 @@ TINY_PRETRAIN = PretrainSpec(updates=60, batch_size=32, eval_every=30, eval_epis
                              score_episodes=3, checkpoint_every=20)
 TINY_TRANSFER = dict(updates=40, budget=60, batch_size=32, eval_every=20, eval_episodes=4,
                      checkpoint_every=20, start_updates=10, classifier_warmup=5)
+
+
+@contextlib.contextmanager
+def interrupted_after(monkeypatch, updates: int):
+    """Ctrl-C in the update after ``updates`` (whose checkpoint is then on disk)."""
+    original = RunLoop.after_update
+
+    def interrupt(self, metrics):
+        original(self, metrics)
+        if self.run.updates == updates + 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(RunLoop, "after_update", interrupt)
+    try:
+        yield
+    finally:
+        monkeypatch.setattr(RunLoop, "after_update", original)
 
 
 @pytest.fixture(scope="module")
@@ -81,19 +99,10 @@ def test_the_learner_acts_as_the_pretraining_run_ended(reacher_learner):
 def test_pretrain_resumed_after_an_interruption_equals_uninterrupted(tmp_path, reacher_learner,
                                                                     monkeypatch):
     data, learner = reacher_learner
-    original = RunLoop.after_update
-
-    def interrupt_after_40(self, metrics):
-        original(self, metrics)
-        if self.run.updates == 41:  # the checkpoint of update 40 is on disk
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(RunLoop, "after_update", interrupt_after_40)
     out = tmp_path / "again"
-    with pytest.raises(KeyboardInterrupt):
+    with interrupted_after(monkeypatch, 40), pytest.raises(KeyboardInterrupt):
         pretrain(str(data), out, TINY_PRETRAIN, progress=False)
     assert not out.exists() and out.with_name("again.training.partial").exists()
-    monkeypatch.setattr(RunLoop, "after_update", original)
     resume_pretrain(out, progress=False)
     ours, theirs = (load_file(str(p / "model.safetensors")) for p in (out, learner))
     assert ours.keys() == theirs.keys()
@@ -164,6 +173,96 @@ def test_the_final_policy_is_the_better_candidate_of_start_and_end(tmp_path, rea
         chosen[case] = (run.selection.chosen,
                         all(torch.equal(actor[k], start_actor[k]) for k in start_actor))
     assert chosen == {"initial": ("initial", True), "final": ("final", False)}
+
+
+def test_the_run_starts_from_the_starting_candidate_that_returned_most(tmp_path,
+                                                                      reacher_learner):
+    """--start-candidates: each learner runs the same selection episodes before the first
+    update, the run starts from the best one (all of it: actor, critics, statistics), and
+    that start is the final policy's rival; every candidate's steps are budgeted."""
+    from rc_offline.transfer.rundir import RunDirectory
+    from rc_offline.transfer.single import TransferRun
+
+    data, learner = reacher_learner
+    other = pretrain(str(data), tmp_path / "other", TINY_PRETRAIN, seed=1, progress=False)
+    theirs = load_file(str(other / "model.safetensors"))
+    config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                            init=str(learner), start_candidates=[str(other)], select_steps=20,
+                            **{**TINY_TRANSFER, "budget": 100})
+    run = TransferRun(config, 0, RunDirectory.create(tmp_path / "chosen"), progress=False)
+    returns = iter([1.0, 2.0])  # the second candidate returns more
+    real = run._run_candidate
+    run._run_candidate = lambda: (real(), next(returns))[1]
+    run._choose_start()
+    assert run.selection.start_returns == [1.0, 2.0] and run.selection.start == 1
+    assert run.selection.initial_return == 2.0 and run.selection.steps_used == 40
+    state = run.agent.state_dict()
+    for key in ("actor.trunk.0.weight", "critic.net.weights.0", "actor.scaler.mean",
+                "log_alpha"):
+        assert torch.equal(state[key], theirs[key]), key
+    assert all(torch.equal(run.init_state[k], theirs[k]) for k in run.init_state)
+    # a whole run: three candidates of 20 steps, the rest of the budget learned from
+    run_dir, summary = run_transfer(config, 0, tmp_path / "whole", progress=False, video=False)
+    chosen = summary["selection"]
+    assert chosen["steps_used"] == 60 and summary["target_steps_used"] == 100
+    assert len(chosen["start_returns"]) == 2
+    assert chosen["start_learners"] == [str(learner), str(other)]
+    assert chosen["start_learner"] == chosen["start_learners"][chosen["start"]]
+
+
+def test_a_run_with_start_candidates_resumes_to_the_uninterrupted_run(tmp_path, reacher_learner,
+                                                                      monkeypatch):
+    from rc_offline.transfer.loop import resume_transfer
+
+    data, learner = reacher_learner
+    other = pretrain(str(data), tmp_path / "other", TINY_PRETRAIN, seed=1, progress=False)
+    config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                            init=str(learner), start_candidates=[str(other)], select_steps=20,
+                            **{**TINY_TRANSFER, "budget": 100})
+    from rc_offline.transfer.selection import PolicySelection
+
+    choose = PolicySelection.choose_start
+
+    def choose_the_candidate(self, returns):
+        """Start from the candidate and keep it at the end, whatever they return: the resumed
+        run must know which start the final policy lost to."""
+        choose(self, returns)
+        self.start, self.initial_return = 1, float("inf")
+        return 1
+
+    monkeypatch.setattr(PolicySelection, "choose_start", choose_the_candidate)
+    _, whole = run_transfer(config, 0, tmp_path / "whole", progress=False, video=False)
+    assert whole["selection"]["start_learner"] == str(other)
+    with interrupted_after(monkeypatch, 20), pytest.raises(KeyboardInterrupt):
+        run_transfer(config, 0, tmp_path / "again", progress=False, video=False)
+    _, again = resume_transfer(tmp_path / "again.partial", progress=False, video=False)
+    assert again["selection"] == whole["selection"]
+    assert again["final_return"] == whole["final_return"]
+    ours, theirs = (load_file(str(tmp_path / d / "checkpoint.safetensors"))
+                    for d in ("again", "whole"))
+    assert all(torch.equal(ours[k], theirs[k]) for k in theirs if k.startswith("agent.actor"))
+    start = load_file(str(other / "model.safetensors"))
+    assert all(torch.equal(ours[f"agent.{k}"], v) for k, v in start.items()
+               if k.startswith("actor."))  # the candidate's actor, kept
+
+
+def test_start_candidates_need_selection_and_the_same_shape(tmp_path, reacher_learner, cli):
+    data, learner = reacher_learner
+    cli(["transfer", "--init", learner, "--source", data, "--start-candidates", learner,
+         "--updates", "10"], "start_candidates", "--select-steps")
+    cli(["transfer", "--init", learner, "--source", data, "--budget", "100",
+         "--select-steps", "40", "--start-candidates", learner, "--updates", "10"],
+        "3 candidates of 40 steps", "budget of 100")
+    import shutil
+
+    wide = tmp_path / "wide"  # a learner of another shape (its config says so)
+    shutil.copytree(learner, wide)
+    config = json.loads((wide / "config.json").read_text())
+    config["learner"]["config"]["hidden_sizes"] = [32, 32]
+    (wide / "config.json").write_text(json.dumps(config))
+    cli(["transfer", "--init", learner, "--source", data, "--budget", "100",
+         "--select-steps", "10", "--start-candidates", wide, "--updates", "10"],
+        "network shape of --init")
 
 
 def test_a_learner_that_does_not_fit_the_target_is_refused_in_one_line(reacher_learner, cli):

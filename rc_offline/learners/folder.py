@@ -232,6 +232,20 @@ def check_init(name: str | Path, robot, task) -> LearnerInfo:
     return info
 
 
+def check_starts(init: str | Path, candidates: list[str], robot, task) -> list[LearnerInfo]:
+    """The learners a transfer may start from (``--init``, then ``--start-candidates``),
+    each checked to fit (``robot``, ``task``) and to have ``--init``'s network shape."""
+    infos = [check_init(path, robot, task) for path in (init, *candidates)]
+    shape = infos[0].hparams["config"]["hidden_sizes"]
+    for info in infos[1:]:
+        other = info.hparams["config"]["hidden_sizes"]
+        if other != shape:
+            raise RcOfflineError(f"{info.path}: --start-candidates need the network shape of "
+                                 f"--init {infos[0].path} ({shape}); this learner has {other}; "
+                                 "pretrain it with that shape")
+    return infos
+
+
 def load_agent(info: LearnerInfo, device: str | torch.device = "cpu"):
     """The learner as a single-seed :class:`~rc_offline.agents.sac.SAC` (to act or
     evaluate)."""

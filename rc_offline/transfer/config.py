@@ -72,6 +72,12 @@ class TransferConfig:
                              "episodes of at most this many steps: the starting policy before "
                              "the first update, the final one after the last; the run ends "
                              "with the better of the two (0 = off). Needs --init", 0, min=0)
+    start_candidates: list[str] = spec("more pretrained learners (same network shape) whose "
+                                       "policies are starting candidates too: before the "
+                                       "first update each runs the select_steps episodes "
+                                       "after --init's, and the run starts from the one that "
+                                       "returned most (a set of starts, as in PEX). Needs "
+                                       "--select-steps", [])
     robot: str = spec("target robot card", "arm2")
     task: str = spec("target task card", "manhattan")
     budget: int = spec("target environment steps the learner may take (0 only without "
@@ -231,8 +237,12 @@ class TransferConfig:
         if self.select_steps and not self.init:
             raise ValueError("field 'select_steps': choosing between the starting policy and "
                              "the final one needs a starting policy; give --init LEARNER")
-        if self.select_steps and 2 * self.select_steps >= self.budget:
-            raise ValueError(f"field 'select_steps': two candidates of {self.select_steps} "
+        if self.start_candidates and not self.select_steps:
+            raise ValueError("field 'start_candidates': choosing a start needs the selection "
+                             "episodes; give --select-steps S")
+        runs = 2 + len(self.start_candidates)  # the starts and the final policy
+        if self.select_steps and runs * self.select_steps >= self.budget:
+            raise ValueError(f"field 'select_steps': {runs} candidates of {self.select_steps} "
                              f"steps leave nothing of the budget of {self.budget} to learn "
                              "from; use fewer, e.g. a quarter of the budget")
         if self.init and self.algorithm != "single":
@@ -260,7 +270,7 @@ FLAG_GROUPS: dict[str, tuple[str, ...]] = {
     "data and source": ("source", "source_robot", "source_task", "source_rewards",
                         "source_online", "source_envs", "source_steps_per_update"),
     "target budget": ("robot", "task", "budget", "target_fraction", "start_updates",
-                      "select_steps", "explore_theta"),
+                      "select_steps", "start_candidates", "explore_theta"),
     "compensation": ("dynamics_compensation", "task_compensation", "compensation",
                      "w_dynamics", "w_task", "dynamics_temperature", "goal_relabel",
                      "relabel_mode", "relabel_fraction", "target_reward_model",

@@ -340,9 +340,9 @@ def run_transfer_seeds(config: TransferConfig, seeds: list[int], outs: list[Path
         raise RcOfflineError("--stop-score ends each seed at its own update, and stacked seeds "
                              "update together: run one seed per process (--seeds-per-process 1)")
     if config.init:  # a learner that cannot start this run is refused before any directory
-        from rc_offline.learners.folder import check_init
+        from rc_offline.learners.folder import check_starts
 
-        check_init(config.init, config.robot, config.task)
+        check_starts(config.init, config.start_candidates, config.robot, config.task)
     group = seed_group(seeds, config.device)
     streams = group.streams
     rundirs: list[RunDirectory] = []

@@ -8,7 +8,10 @@ deterministically, in episodes of at most ``select_steps`` steps (at most the wo
 limit) from fixed initial states; after the last update the final policy runs the same
 episodes from the same initial states (common random numbers: the two returns differ by the
 policies, not by the draws). The run keeps the final actor unless the starting one returned
-more. Every such step is a budgeted target step and enters the target buffer like any other
+more. With more starting candidates (``start_candidates``: other learners, e.g. one that
+clones the data beside one that leans on its critic) each runs the same episodes before the
+first update and the run starts from the one that returned most; that start is the
+final policy's rival. Every such step is a budgeted target step and enters the target buffer like any other
 (the first ones are on-policy data of the start, which the critics learn from first).
 """
 
@@ -32,6 +35,8 @@ class PolicySelection:
                        for i in range(self.episodes)]
         self.initial_return: float | None = None
         self.final_return: float | None = None
+        self.start_returns: list[float] = []  # each starting candidate's, in order
+        self.start = 0  # the candidate the run started from
         self.steps_used = 0  # by both candidates so far (the rest of the budget is learning's)
 
     @property
@@ -63,14 +68,24 @@ class PolicySelection:
             returns.append(total)
         return float(np.mean(returns))
 
+    def choose_start(self, returns: list[float]) -> int:
+        """The starting candidate that returned most (the first on a tie): the start."""
+        self.start_returns = [float(r) for r in returns]
+        self.start = int(np.argmax(self.start_returns))
+        self.initial_return = self.start_returns[self.start]
+        return self.start
+
     def state(self) -> dict:
         return {"initial_return": self.initial_return, "final_return": self.final_return,
-                "steps_used": self.steps_used}
+                "steps_used": self.steps_used, "start_returns": self.start_returns,
+                "start": self.start}
 
     def restore(self, state: dict) -> None:
         self.initial_return = state["initial_return"]
         self.final_return = state["final_return"]
         self.steps_used = int(state["steps_used"])
+        self.start_returns = list(state.get("start_returns", []))
+        self.start = int(state.get("start", 0))
 
     def summary(self) -> dict:
         return {"steps": self.steps, "episodes": self.episodes, "horizon": self.horizon,

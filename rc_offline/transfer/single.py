@@ -27,7 +27,7 @@ from rc_offline.envs.tasks import (
     sample_goals_torch,
 )
 from rc_offline.errors import RcOfflineError
-from rc_offline.learners.folder import check_init, load_learner_state
+from rc_offline.learners.folder import check_starts, load_learner_state
 from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
@@ -279,7 +279,9 @@ class TransferRun(Run):
         self.source_actions_for_other_task = (self.source is not None and self.comp.task
                                               and not relabels_goals(self.task))
         # a pretrained start (--init): read and checked before any weight is drawn
-        self.init = check_init(config.init, self.robot, self.task) if config.init else None
+        starts = (check_starts(config.init, config.start_candidates, self.robot, self.task)
+                  if config.init else [None])
+        self.init, self.start_candidates = starts[0], starts[1:]
         budget = 0 if config.baseline == "source" else config.budget
         self.target = TargetWorld(self.robot, self.task, budget, seed)
         self.target_buffer = TargetBuffer.holding(prior, budget, self.layout, self.device)
@@ -350,18 +352,19 @@ class TransferRun(Run):
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha,
                          **shape)
 
-    def _start_from_init(self) -> dict[str, torch.Tensor] | None:
-        """Load the pretrained learner (--init) into this run's learner: networks,
-        temperature and observation statistics; fresh optimiser moments. Returns its
-        tensors (the starting policy stays a candidate: :mod:`.selection`)."""
-        if self.init is None:
+    def _start_from_init(self, info=None) -> dict[str, torch.Tensor] | None:
+        """Load the pretrained learner (--init, or ``info``) into this run's learner:
+        networks, temperature and observation statistics; fresh optimiser moments. Returns
+        its tensors (the starting policy stays a candidate: :mod:`.selection`)."""
+        info = info or self.init
+        if info is None:
             return None
-        state = load_learner_state(self.init)
+        state = load_learner_state(info)
         try:
             self.agent.load_state_dict({**self.agent.state_dict(), **state,
                                         "num_updates": torch.tensor(0, dtype=torch.int64)})
         except (RuntimeError, ValueError) as err:
-            raise RcOfflineError(f"{self.init.path}: its tensors do not fit its config.json "
+            raise RcOfflineError(f"{info.path}: its tensors do not fit its config.json "
                                  f"({str(err).splitlines()[0][:100]}); the learner folder is "
                                  "damaged, pretrain it again") from None
         return state
@@ -531,13 +534,29 @@ class TransferRun(Run):
                                     self.config.updates)
         return target_steps_due(self.target, self.updates, self.start_updates,
                                 self.config.updates,
-                                budget=self.target.target_budget - 2 * self.selection.steps,
+                                budget=self.target.target_budget
+                                - (2 + len(self.start_candidates)) * self.selection.steps,
                                 spent_elsewhere=self.selection.steps_used)
 
     def _run_candidate(self) -> float:
         """The current policy's return over the selection episodes (:mod:`.selection`)."""
         return self.selection.run(lambda obs: self.agent.act(obs, deterministic=True),
                                   self.target, self._add_target_step)
+
+    def _choose_start(self) -> None:
+        """Each starting candidate (--init's, then --start-candidates') runs the selection
+        episodes; the run starts from the one that returned most."""
+        returns = [self._run_candidate()]
+        for info in self.start_candidates:
+            self._start_from_init(info)
+            returns.append(self._run_candidate())
+        self.selection.choose_start(returns)
+        if self.start_candidates:
+            self.init_state = self._start_from_init(self._start_info())
+
+    def _start_info(self):
+        """The learner the run started from."""
+        return ([self.init, *self.start_candidates])[self.selection.start]
 
     def _select_final(self) -> None:
         """After the last update: the final policy's episodes, and the starting actor back
@@ -685,7 +704,7 @@ class TransferRun(Run):
         the learner must take a gradient step and is sent that step's metrics, so the
         updates of K seeds can be one stacked update (:func:`.seeds.lockstep`)."""
         if self.selection is not None and self.selection.initial_return is None:
-            self.selection.initial_return = self._run_candidate()  # the start, before it moves
+            self._choose_start()  # before anything moves
         for _ in range(self.target_steps_due()):
             self._take_target_step()
         if self.online is not None and self.updates % self.source_every == 0:
@@ -753,6 +772,8 @@ class TransferRun(Run):
         self.target.restore(meta["target"])
         if self.selection is not None:
             self.selection.restore(meta["selection"])
+            if self.selection.start:  # the final policy's rival is the start chosen then
+                self.init_state = load_learner_state(self._start_info())
         self.explorer.load_state_tensor(tensors["explore.target"])
 
     # -- the end of a run ---------------------------------------------------------------------
@@ -805,6 +826,10 @@ class TransferRun(Run):
                            "updates": self.init.config.get("updates")}
         if self.selection is not None:
             out["selection"] = self.selection.summary()
+            if self.start_candidates:
+                out["selection"]["start_learners"] = [
+                    str(i.path) for i in (self.init, *self.start_candidates)]
+                out["selection"]["start_learner"] = str(self._start_info().path)
         return out
 
 
