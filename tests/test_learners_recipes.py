@@ -94,3 +94,30 @@ def test_a_recipe_refuses_pretrained_without_one_source_and_unknown_settings(tmp
         load(tmp_path, sources=[], variants={"x": {"budget": "low_r"}})
     with pytest.raises(RcOfflineError, match="field 'pretrain': unknown setting 'updatez'"):
         load(tmp_path, pretrain={"updatez": 3})
+    with pytest.raises(RcOfflineError, match="'start_learners': 'clone': unknown setting"):
+        load(tmp_path, start_learners={"clone": {"bc_wieght": 2.5}})
+
+
+def test_a_recipe_pretrains_its_named_start_learners_once_and_runs_start_from_the_best(
+        tmp_path):
+    """``start_learners: {clone: ...}`` and a variant's ``start_candidates: [clone]``: the
+    dataset's second learner (learners/<dataset>-clone) is pretrained once, with its own
+    settings, and each run chooses its start between the two."""
+    clone = {**RECIPE["pretrain"], "bc_weight": 2.5, "updates": 10}
+    loaded = load(tmp_path, start_learners={"clone": clone},
+                  variants={"algo": {"budget": "low_r", "select_steps": 10,
+                                     "start_candidates": ["clone"]}})
+    main, second = (str(tmp_path / "learners" / n) for n in ("arm1-random", "arm1-random-clone"))
+    assert loaded.configs["algo"].start_candidates == [second]
+    assert set(loaded.learners) == {main, second}
+    lines = []
+    result = runner.run_recipe(loaded, tmp_path / "runs", jobs=1, log=lines.append,
+                               datasets_dir=tmp_path / "datasets")
+    assert all(r.ok for r in result.results), [r.error for r in result.results]
+    assert sum(ln.startswith("pretraining ") for ln in lines) == 2, lines
+    assert read_learner(second).config["pretrain"]["bc_weight"] == 2.5
+    assert read_learner(second).config["updates"] == 10
+    summary = json.loads((tmp_path / "runs" / "tiny-init" / "algo" / "seed0" /
+                          "summary.json").read_text())
+    assert summary["selection"]["start_learners"] == [main, second]
+    assert summary["selection"]["steps_used"] == 30  # two starts and the final policy

@@ -89,7 +89,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             start = f"  from {c.init}" if c.init else ""
             print(f"{s.out_dir}  {c.algorithm}/{c.baseline}  {','.join(c.source) or '-'} -> "
                   f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}{start}")
-        learners = sorted({s.config.init for s in specs} & set(loaded.learners))
+        learners = sorted({p for s in specs for p in (s.config.init, *s.config.start_candidates)}
+                          & set(loaded.learners))
         print(f"{loaded.id}: {len(specs)} runs" + (
             f"; learners pretrained once if missing: {', '.join(learners)}" if learners else ""))
         for line in _made_first(loaded, specs, args.datasets_dir):

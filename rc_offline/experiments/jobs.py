@@ -344,10 +344,11 @@ def needed_sources(todo: list[Job], loaded: LoadedRecipe | None = None) -> set[s
 
 # -- pretrained learners ---------------------------------------------------------------------
 def needed_learners(todo: list[Job], loaded: LoadedRecipe | None) -> list[LearnerSpec]:
-    """The recipe's learners (``init: pretrained``) that runs in ``todo`` start from."""
+    """The recipe's learners (``init: pretrained``, ``start_candidates``) that runs in
+    ``todo`` may start from."""
     if loaded is None:
         return []
-    wanted = {j.spec.config.init for j in todo}
+    wanted = {path for j in todo for path in (j.spec.config.init, *j.spec.config.start_candidates)}
     return [spec for path, spec in sorted(loaded.learners.items()) if path in wanted]
 
 

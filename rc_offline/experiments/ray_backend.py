@@ -336,7 +336,8 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
             while queue and (cap is None or len(in_flight) < cap):
                 group = queue.popleft()
                 config = group.jobs[0].spec.config  # a group's runs share it
-                deps = [datasets[p] for p in (*config.source, config.init) if p in datasets]
+                deps = [datasets[p] for p in (*config.source, config.init,
+                                              *config.start_candidates) if p in datasets]
                 gpus = {"num_gpus": gpus_per_run} if config.device == "cuda" else {}
                 ref = run.options(**gpus).remote(group, cwd, board, *deps)
                 in_flight[ref] = (group, time.perf_counter())

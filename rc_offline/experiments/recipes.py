@@ -201,6 +201,10 @@ class Recipe:
     pretrain: dict = spec("rc-offline pretrain settings (updates, bc_weight, ...) of the "
                           "learner each source dataset gets for the variants with 'init: "
                           "pretrained' (pretrained once, kept in learners/<dataset>)", {})
+    start_learners: dict = spec("name -> rc-offline pretrain settings of another learner each "
+                                "source dataset gets (kept in learners/<dataset>-<name>), for "
+                                "variants' 'start_candidates: [name]', e.g. clone: "
+                                "{bc_weight: 2.5, updates: 20000}", {})
     seeds: int = spec("seeds per variant (0 .. seeds-1)", 5, min=1)
 
     def validate(self) -> None:
@@ -225,6 +229,17 @@ class Recipe:
             if key not in known:
                 raise ValueError(f"field 'pretrain': unknown setting {key!r} "
                                  f"({suggest(str(key), known)})")
+        for name, settings in self.start_learners.items():
+            if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
+                raise ValueError(f"field 'start_learners': names are lower-case letters, digits "
+                                 f"and _, got {name!r}")
+            if not isinstance(settings, dict):
+                raise ValueError(f"field 'start_learners': {name!r} must be a mapping of "
+                                 f"pretrain settings, got {settings!r}")
+            for key in settings:
+                if key not in known:
+                    raise ValueError(f"field 'start_learners': {name!r}: unknown setting "
+                                     f"{key!r} ({suggest(str(key), known)})")
         names = [s.name for s in self.sources]
         if len(set(names)) != len(names):
             raise ValueError("field 'sources' lists the same dataset twice")
@@ -256,6 +271,12 @@ class LearnerSpec:
 def pretrained_learner(source: str, learners_dir: str | Path = LEARNERS_DIR) -> str:
     """The learner folder of dataset ``source``: ``learners/<dataset folder name>``."""
     return str(Path(learners_dir) / Path(source).name)
+
+
+def start_learner(source: str, name: str, learners_dir: str | Path = LEARNERS_DIR) -> str:
+    """The folder of dataset ``source``'s start learner ``name``:
+    ``learners/<dataset folder name>-<name>``."""
+    return f"{pretrained_learner(source, learners_dir)}-{name}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -366,6 +387,11 @@ def load_recipe(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR,
     settings = tuple(sorted(recipe.pretrain.items()))
     learners = {c.init: LearnerSpec(c.source[0], c.init, settings) for name, c in configs.items()
                 if _init_of(recipe, name) == PRETRAINED}
+    for c in configs.values():  # the variants' named starting candidates
+        for name, settings in recipe.start_learners.items():
+            path = start_learner(c.source[0], name, learners_dir) if c.source else None
+            if path in c.start_candidates:
+                learners[path] = LearnerSpec(c.source[0], path, tuple(sorted(settings.items())))
     loaded = LoadedRecipe(recipe, path, configs, learners)
     loaded.source_runs()  # their settings resolve, or the recipe fails here with one line
     return loaded
@@ -481,6 +507,14 @@ def variant_config(recipe: Recipe, name: str, path: Path,
                                  "variant's one source dataset; give it one source (or name "
                                  "a learner folder)")
         data["init"] = pretrained_learner(data["source"][0], learners_dir)
+    named = [c for c in data.get("start_candidates") or [] if c in recipe.start_learners]
+    if named:
+        if len(data.get("source", [])) != 1:
+            raise RcOfflineError(f"{where}: field 'start_candidates': {named[0]!r} is a learner "
+                                 "of the variant's one source dataset; give it one source")
+        data["start_candidates"] = [
+            start_learner(data["source"][0], c, learners_dir) if c in recipe.start_learners
+            else c for c in data["start_candidates"]]
     config = TransferConfig.from_dict(data, where)
     world = World(config.robot, config.task)
     if world not in recipe.targets:
