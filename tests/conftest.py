@@ -254,6 +254,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         items.sort(key=lambda item: "ray_address" not in item.fixturenames)  # stable sort
 
 
+def run_python(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter (what ``import`` costs or registers, from nothing)."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=timeout)
+
+
 def gymnasium_minari(dataset_id: str, env_id: str = "Reacher-v5", episodes: int = 2,
                      steps: int = 50, observation_dim: int | None = None,
                      with_env: bool = True):

@@ -125,13 +125,11 @@ def test_the_walk_sees_function_level_imports_and_skips_type_checking():
 def test_cards_are_data_and_import_no_mujoco():
     """Loading the card layer costs no MuJoCo import (~0.3 s); a base-model card's check
     against its base's XML imports it on demand."""
-    import subprocess
-    import sys
+    from conftest import run_python
 
     code = ("import sys, rc_offline.cards as c\nassert 'mujoco' not in sys.modules\n"
             "c.load_robot('arm1'); c.load_task('hopper-forward')\n"
             "assert 'mujoco' not in sys.modules\n"
             "c.load_robot('hopper-v5'); assert 'mujoco' in sys.modules\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
+    done = run_python(code)
     assert done.returncode == 0, done.stderr

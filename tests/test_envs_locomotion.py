@@ -284,15 +284,13 @@ def test_a_card_check_leaves_gymnasium_registration_in_place():
     """Checking a base-model card reads Gymnasium's XML without importing Gymnasium or
     probing the import system, so the hook of ``import rc_offline`` still registers the
     ids when Gymnasium is imported afterwards."""
-    import subprocess
-    import sys
+    from conftest import run_python
 
     code = ("import rc_offline, sys\nfrom rc_offline.cards import load_robot\n"
             "load_robot('hopper-v5')\nassert 'gymnasium' not in sys.modules\n"
             "import gymnasium as gym\n"
             "assert any(k.startswith('rc_offline/') for k in gym.registry), 'not registered'\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
+    done = run_python(code)
     assert done.returncode == 0, done.stderr[-2000:]
 
 

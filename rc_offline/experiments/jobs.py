@@ -287,15 +287,21 @@ def plan_source_runs(loaded: LoadedRecipe, missing: list[tuple[DatasetSpec, Path
                      log: Log = _stderr) -> list[Job]:
     """Jobs for the needed source runs not finished yet (their locks taken: release them).
     One another runner is training is waited for."""
-    specs = needed_source_runs(loaded, missing)
+    specs, plan_log = needed_source_runs(loaded, missing), log
     while True:
-        todo, counts = plan(specs, log=lambda line: None if "locked" in line else log(line))
+        todo, counts = plan(specs, plan_log)
         if not counts["locked"]:
             return todo
         for job in todo:  # try again once the other runner is done
             release_lock(job.spec.out_dir)
-        log(f"waiting for {counts['locked']} source run(s) another runner is training")
+        if plan_log is log:  # the plan's lines and the wait are said once
+            log(f"waiting for {counts['locked']} source run(s) another runner is training")
+            plan_log = _silent
         time.sleep(5)
+
+
+def _silent(line: str) -> None:
+    pass
 
 
 def train_source_run(job: Job, log: Log = _stderr) -> None:

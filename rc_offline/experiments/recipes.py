@@ -83,9 +83,7 @@ class DatasetSpec:
     @property
     def replay_run(self) -> str | None:
         """RUN of a ``replay:RUN`` source, else None."""
-        if self.origin != "collect" or not self.policy.startswith(REPLAY_PREFIX):
-            return None
-        return self.policy[len(REPLAY_PREFIX):]
+        return self.run_policy if self.policy.startswith(REPLAY_PREFIX) else None
 
     @property
     def run_policy(self) -> str | None:
@@ -441,18 +439,13 @@ def _check_cards(recipe: Recipe, path: Path) -> None:
 
 def _check_origin(source: DatasetSpec, where: str) -> None:
     """A minari or repo id that cannot be one, said when the recipe is read."""
-    if source.minari:
-        from rc_offline.data.minari_io import check_dataset_id
+    from rc_offline.data.lerobot_io import check_repo_id
+    from rc_offline.data.minari_io import check_dataset_id
 
+    for value, check in ((source.minari, check_dataset_id), (source.repo_id, check_repo_id)):
         try:
-            check_dataset_id(source.minari)
-        except RcOfflineError as err:
-            raise RcOfflineError(f"{where}: {err}") from None
-    if source.repo_id:
-        from rc_offline.data.lerobot_io import check_repo_id
-
-        try:
-            check_repo_id(source.repo_id)
+            if value:
+                check(value)
         except RcOfflineError as err:
             raise RcOfflineError(f"{where}: {err}") from None
 

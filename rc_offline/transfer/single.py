@@ -352,14 +352,15 @@ class TransferRun(Run):
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha,
                          **shape)
 
-    def _start_from_init(self, info=None) -> dict[str, torch.Tensor] | None:
-        """Load the pretrained learner (--init, or ``info``) into this run's learner:
-        networks, temperature and observation statistics; fresh optimiser moments. Returns
-        its tensors (the starting policy stays a candidate: :mod:`.selection`)."""
+    def _start_from_init(self, info=None, state=None) -> dict[str, torch.Tensor] | None:
+        """Load the pretrained learner (--init, or ``info``; its tensors ``state`` where
+        already read) into this run's learner: networks, temperature and observation
+        statistics; fresh optimiser moments. Returns its tensors (the starting policy stays
+        a candidate: :mod:`.selection`)."""
         info = info or self.init
         if info is None:
             return None
-        state = load_learner_state(info)
+        state = load_learner_state(info) if state is None else state
         try:
             self.agent.load_state_dict({**self.agent.state_dict(), **state,
                                         "num_updates": torch.tensor(0, dtype=torch.int64)})
@@ -546,13 +547,13 @@ class TransferRun(Run):
     def _choose_start(self) -> None:
         """Each starting candidate (--init's, then --start-candidates') runs the selection
         episodes; the run starts from the one that returned most."""
-        returns = [self._run_candidate()]
+        states, returns = [self.init_state], [self._run_candidate()]
         for info in self.start_candidates:
-            self._start_from_init(info)
+            states.append(self._start_from_init(info))
             returns.append(self._run_candidate())
-        self.selection.choose_start(returns)
+        start = self.selection.choose_start(returns)
         if self.start_candidates:
-            self.init_state = self._start_from_init(self._start_info())
+            self.init_state = self._start_from_init(self._start_info(), states[start])
 
     def _start_info(self):
         """The learner the run started from."""
