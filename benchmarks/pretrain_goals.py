@@ -35,9 +35,11 @@ ROBOTS = ("halfcheetah", "hopper", "walker2d")
 KINDS = ("gravity", "friction", "kinematic", "morph")
 REAL_GAPS = {"odrl-halfcheetah-gravity", "odrl-halfcheetah-kinematic", "odrl-halfcheetah-morph",
              "odrl-hopper-gravity", "odrl-hopper-friction", "odrl-hopper-morph"}
-COMPENSATED = ("algo", "model", "both")  # variant suffixes that compensate the dynamics gap
+COMPENSATED = ("algo", "model", "both", "inverse")  # variants that compensate the dynamics gap
+STARTS = ("", "_policy")  # variant name endings: the pretrained learner, the data's own policy
 MEDIUM_RUNS = {"halfcheetah": "runs/sources/halfcheetah-v5-utd0.25",
-               "hopper": "runs/sources/hopper-v5-utd0.5", "walker2d": "runs/sources/walker2d-v5"}
+               "hopper": "runs/sources/hopper-v5-utd0.5",
+               "walker2d": "runs/sources/walker2d-v5-utd0.5"}
 
 
 class Evaluations:
@@ -234,13 +236,18 @@ def g3_g4_lines(rows: list[dict]) -> list[str]:
         above += top >= best + 10
         line = (f"- {row['recipe']}: best at 10k {top_variant} {top:.1f} against max zero-shot "
                 f"{best:.1f} ({top - best:+.1f})")
-        if row["recipe"] in REAL_GAPS and "high_r_no_dyn" in high:
-            comp = [float(np.mean(s)) for v, s in high.items()
-                    if v.endswith(tuple(f"_{c}" for c in COMPENSATED))]
-            none = float(np.mean(high["high_r_no_dyn"]))
-            if comp:
-                gains += max(comp) >= none + 5
-                line += f"; best compensation {max(comp):.1f} against none {none:.1f}"
+        if row["recipe"] in REAL_GAPS:
+            best_gain = None
+            for start in STARTS:  # each compensation against no compensation from its start
+                none = high.get(f"high_r_no_dyn{start}")
+                comp = [float(np.mean(s)) for c in COMPENSATED
+                        if (s := high.get(f"high_r_{c}{start}"))]
+                if none and comp:
+                    gain = max(comp) - float(np.mean(none))
+                    best_gain = gain if best_gain is None else max(best_gain, gain)
+                    line += (f"; from the {start.strip('_') or 'pretrained'} start best compensation "
+                             f"{max(comp):.1f} against none {np.mean(none):.1f}")
+            gains += best_gain is not None and best_gain >= 5
         lines.append(line)
     lines.append(f"G3: {above} of the measured shifts at >= max zero-shot + 10 at 10k "
                  "(goal: 4 of 8); G4: compensation >= none + 5 on "

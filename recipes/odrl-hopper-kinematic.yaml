@@ -24,17 +24,27 @@ config:
   init: pretrained       # every transfer starts from the learner pretrained once on its source dataset (learners/<dataset>)
   bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
 pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
+start_learners:          # a second start per source dataset, made once (learners/<dataset>-policy)
+  policy: {from_run: runs/sources/hopper-v5-utd0.5}  # the SAC policy that wrote the data, no offline update
 seeds: 3
 variants:
   low_r_algo: {budget: low_r, select_steps: 250}  # Delta r_dyn (classifiers)
   low_r_scratch: {budget: low_r, init: "", bc_weight: 2.5}  # Delta r_dyn learning the source from scratch in the run's own updates (no pretrained start, no selection)
   low_r_no_dyn: {budget: low_r, dynamics_compensation: false, select_steps: 250}  # ablation: no dynamics compensation
+  low_r_algo_policy: {budget: low_r, init: policy, select_steps: 250}  # Delta r_dyn from the policy that wrote the data
+  low_r_no_dyn_policy: {budget: low_r, init: policy, dynamics_compensation: false, select_steps: 250}  # no compensation, from the same start
+  low_r_inverse_policy: {budget: low_r, init: policy, compensation: inverse, select_steps: 250}  # the inverse mode from the same start
   low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
+  low_r_inverse: {budget: low_r, compensation: inverse, select_steps: 250}  # source actions relabelled by an inverse dynamics model of the target steps
   low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
   low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
   high_r_algo: {budget: high_r, select_steps: 2000}  # Delta r_dyn (classifiers)
   high_r_no_dyn: {budget: high_r, dynamics_compensation: false, select_steps: 2000}  # ablation: no dynamics compensation
+  high_r_algo_policy: {budget: high_r, init: policy, select_steps: 2000}  # Delta r_dyn from the policy that wrote the data
+  high_r_no_dyn_policy: {budget: high_r, init: policy, dynamics_compensation: false, select_steps: 2000}  # no compensation, from the same start
+  high_r_inverse_policy: {budget: high_r, init: policy, compensation: inverse, select_steps: 2000}  # the inverse mode from the same start
   high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
+  high_r_inverse: {budget: high_r, compensation: inverse, select_steps: 2000}  # source actions relabelled by an inverse dynamics model of the target steps
   high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
   high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
   target: {baseline: target, budget: low_r, init: ""}  # SAC on the target only, same budget

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import shutil
@@ -91,6 +92,25 @@ def make_dataset(tmp_path):
         return write_dataset(t, tmp_path / name, **kwargs)
 
     return make
+
+
+@contextlib.contextmanager
+def interrupted_after(monkeypatch, updates: int):
+    """Ctrl-C in the update after ``updates`` (whose checkpoint is then on disk)."""
+    from rc_offline.transfer.loop import RunLoop
+
+    original = RunLoop.after_update
+
+    def interrupt(self, metrics):
+        original(self, metrics)
+        if self.run.updates == updates + 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(RunLoop, "after_update", interrupt)
+    try:
+        yield
+    finally:
+        monkeypatch.setattr(RunLoop, "after_update", original)
 
 
 @pytest.fixture(scope="session")

@@ -25,7 +25,8 @@ ABLATION_IDS = ["ablation-dyn-stop", "ablation-dyn-stop-any-branch"]
 ODRL_SHIFTS = {"gravity": "gravity-0.5", "friction": "friction-0.5",
                "kinematic": "kinematic-medium", "morph": "morph-medium"}
 ODRL_IDS = [f"odrl-{r}-{k}" for r in ("halfcheetah", "hopper")
-            for k in (*ODRL_SHIFTS, "gravity-replay", "task", "both")]
+            for k in (*ODRL_SHIFTS, "gravity-replay", "task", "both")] + [
+    f"odrl-walker2d-{k}" for k in ODRL_SHIFTS]
 
 GOOD = {
     "id": "tiny",
@@ -84,7 +85,8 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
         "-replay" if kind.endswith("replay") else "")
     # medium and medium-replay: the final policy and the buffer of one training with more
     # target steps per update (>= 100k transitions)
-    source_run = {"halfcheetah": "halfcheetah-v5-utd0.25", "hopper": "hopper-v5-utd0.5"}
+    source_run = {"halfcheetah": "halfcheetah-v5-utd0.25", "hopper": "hopper-v5-utd0.5",
+                  "walker2d": "walker2d-v5-utd0.5"}
     assert src.run_policy == "runs/sources/" + source_run[robot]
     config = loaded.configs["low_r_algo"]
     # every transfer starts from the source dataset's pretrained learner, ending no worse
@@ -105,6 +107,12 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
         assert loaded.configs["high_r_both"].compensation == "both"
         assert not loaded.configs["low_r_no_dyn"].dynamics_compensation
         assert loaded.configs["high_r_online"].source_online
+    if kind in ODRL_SHIFTS:  # the inverse mode, and the policy that wrote the data as a start
+        assert loaded.configs["high_r_inverse"].compensation == "inverse"
+        policy = loaded.configs["low_r_algo_policy"].init
+        assert policy == f"learners/{src.name}-policy"
+        assert loaded.learners[policy].from_run == src.run_policy
+        assert not loaded.configs["high_r_no_dyn_policy"].dynamics_compensation
 
 
 def test_a_replay_source_is_compared_by_world_only(tmp_path):

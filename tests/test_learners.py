@@ -5,12 +5,12 @@ do-no-harm selection between the starting policy and the final one."""
 
 from __future__ import annotations
 
-import contextlib
 import json
 
 import pandas as pd
 import pytest
 import torch
+from conftest import interrupted_after
 from safetensors.torch import load_file
 
 from rc_offline.learners.folder import (
@@ -20,7 +20,7 @@ from rc_offline.learners.folder import (
     read_learner,
 )
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.loop import RunLoop, run_transfer
+from rc_offline.transfer.loop import run_transfer
 from rc_offline.transfer.pretrain import PretrainSpec, pretrain, resume_pretrain
 
 torch.set_num_threads(1)
@@ -29,23 +29,6 @@ TINY_PRETRAIN = PretrainSpec(updates=60, batch_size=32, eval_every=30, eval_epis
                              score_episodes=3, checkpoint_every=20)
 TINY_TRANSFER = dict(updates=40, budget=60, batch_size=32, eval_every=20, eval_episodes=4,
                      checkpoint_every=20, start_updates=10, classifier_warmup=5)
-
-
-@contextlib.contextmanager
-def interrupted_after(monkeypatch, updates: int):
-    """Ctrl-C in the update after ``updates`` (whose checkpoint is then on disk)."""
-    original = RunLoop.after_update
-
-    def interrupt(self, metrics):
-        original(self, metrics)
-        if self.run.updates == updates + 1:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(RunLoop, "after_update", interrupt)
-    try:
-        yield
-    finally:
-        monkeypatch.setattr(RunLoop, "after_update", original)
 
 
 @pytest.fixture(scope="module")
@@ -107,6 +90,63 @@ def test_pretrain_resumed_after_an_interruption_equals_uninterrupted(tmp_path, r
     ours, theirs = (load_file(str(p / "model.safetensors")) for p in (out, learner))
     assert ours.keys() == theirs.keys()
     assert all(torch.equal(ours[k], theirs[k]) for k in ours)
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """A tiny finished SAC run on arm1/euclid (the 'policy that wrote the data')."""
+    config = TransferConfig(baseline="target", robot="arm1", task="euclid",
+                            **{**TINY_TRANSFER, "eval_episodes": 2})
+    path, _ = run_transfer(config, 3, tmp_path_factory.mktemp("run") / "sac", progress=False,
+                           video=False)
+    return path
+
+
+def test_a_learner_made_from_a_run_is_its_final_policy_with_no_update(
+        tmp_path, reacher_learner, trained_run):
+    """``pretrain --from-run``: the run's actor, critics, temperature and statistics in a
+    learner folder that names the run, its checkpoint's hash and the dataset; it acts as
+    the run's policy and a transfer starts from it like from any learner."""
+    from rc_offline.learners.folder import file_sha256
+    from rc_offline.transfer.rundir import load_policy
+
+    data, _ = reacher_learner
+    out = pretrain(str(data), tmp_path / "policy",
+                   PretrainSpec(score_episodes=2, from_run=str(trained_run)), progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "config.json",
+                                                     "model.safetensors"]
+    config = read_learner(out).config
+    assert config["run"] == {"path": str(trained_run), "world": "arm1/euclid",
+                             "checkpoint_sha256": file_sha256(trained_run /
+                                                              "checkpoint.safetensors")}
+    assert config["updates"] == 40 and config["seed"] == 3
+    assert config["dataset"]["fingerprint"] == dataset_fingerprint(data)
+    assert "final policy of the trained run" in (out / "README.md").read_text()
+    obs = torch.randn(5, read_learner(out).hparams["obs_dim"]).numpy()
+    ours, theirs = load_agent(read_learner(out)), load_policy(trained_run)
+    assert (ours.act(obs, deterministic=True) == theirs.act(obs, deterministic=True)).all()
+    assert torch.equal(ours.critic.net.weights[0], theirs.critic.net.weights[0])
+    run_config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                                init=str(out), select_steps=10, **TINY_TRANSFER)
+    _, summary = run_transfer(run_config, 0, tmp_path / "from-policy", progress=False,
+                              video=False)
+    assert summary["init"]["learner"] == str(out) and summary["init"]["updates"] == 40
+
+
+def test_a_learner_from_a_run_refuses_a_run_that_is_not_finished_or_does_not_fit(
+        tmp_path, reacher_learner, trained_run, cli):
+    import shutil
+
+    data, _ = reacher_learner
+    cli(["pretrain", "--source", data, "--from-run", tmp_path / "nowhere", "--out",
+         tmp_path / "x"], "not a finished run", "summary.json")
+    cheetah = tmp_path / "cheetah-run"
+    shutil.copytree(trained_run, cheetah)
+    text = (cheetah / "config.yaml").read_text()
+    (cheetah / "config.yaml").write_text(text.replace("robot: arm1", "robot: halfcheetah-v5")
+                                         .replace("task: euclid", "task: halfcheetah-forward"))
+    cli(["pretrain", "--source", data, "--from-run", cheetah, "--out", tmp_path / "x"],
+        "does not fit the layout", "halfcheetah-v5/halfcheetah-forward")
 
 
 def test_a_transfer_from_a_learner_starts_where_it_ended(tmp_path, reacher_learner):

@@ -121,3 +121,43 @@ def test_a_recipe_pretrains_its_named_start_learners_once_and_runs_start_from_th
                           "summary.json").read_text())
     assert summary["selection"]["start_learners"] == [main, second]
     assert summary["selection"]["steps_used"] == 30  # two starts and the final policy
+
+
+def test_a_recipe_starts_from_the_policy_that_wrote_its_data(tmp_path, monkeypatch):
+    """``start_learners: {policy: {from_run: RUN}}`` and ``init: policy``: the recipe trains
+    the source run, collects its dataset from it, makes the run's policy a learner
+    (learners/<dataset>-policy, no update) and starts the variant from it; the learner is
+    refused once the run is trained again."""
+    monkeypatch.chdir(tmp_path)  # the source run's path is relative, as in the recipes
+    run = "runs/sources/arm1-sac"
+    loaded = load(tmp_path, sources=[{"robot": "arm1", "task": "euclid", "episodes": 3,
+                                      "policy": f"run-stochastic:{run}",
+                                      "dataset": "arm1-sac"}],
+                  source_runs=[{"out": run, "robot": "arm1", "task": "euclid", "budget": 60,
+                                "updates": 20, "start_updates": 5, "eval_every": 10,
+                                "eval_episodes": 1, "checkpoint_every": 10}],
+                  start_learners={"policy": {"from_run": run, "score_episodes": 2}},
+                  variants={"algo": {"budget": "low_r", "select_steps": 10,
+                                     "init": "policy"}}, seeds=1)
+    learner = str(tmp_path / "learners" / "arm1-sac-policy")
+    assert loaded.configs["algo"].init == learner and set(loaded.learners) == {learner}
+    lines = []
+    result = runner.run_recipe(loaded, tmp_path / "runs", jobs=1, log=lines.append,
+                               datasets_dir=tmp_path / "datasets")
+    assert all(r.ok for r in result.results), [r.error for r in result.results]
+    assert [ln.split()[0] for ln in lines if ln.split()[0] in ("training", "making")] == [
+        "training", "making"], lines
+    info = read_learner(learner)
+    assert info.config["run"]["path"] == run and info.config["updates"] == 20
+    summary = json.loads((tmp_path / "runs" / "tiny-init" / "algo" / "seed0" /
+                          "summary.json").read_text())
+    assert summary["init"]["learner"] == learner
+    from rc_offline.experiments.jobs import learner_mismatch
+
+    spec = loaded.learners[learner]
+    assert learner_mismatch(spec) is None
+    checkpoint = Path(run) / "checkpoint.safetensors"
+    checkpoint.write_bytes(checkpoint.read_bytes() + b" ")  # the run as trained again
+    assert "trained again" in learner_mismatch(spec)
+    with pytest.raises(RcOfflineError, match="'pretrained' is the name"):
+        load(tmp_path, start_learners={"pretrained": {"updates": 3}})

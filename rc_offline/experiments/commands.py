@@ -122,6 +122,7 @@ def _made_first(loaded, specs, datasets_dir: Path) -> list[str]:
     from rc_offline.experiments.jobs import (
         Job,
         missing_datasets,
+        needed_learners,
         needed_source_runs,
         needed_sources,
     )
@@ -129,7 +130,7 @@ def _made_first(loaded, specs, datasets_dir: Path) -> list[str]:
     jobs = [Job(s, "start", s.out_dir) for s in specs]
     missing = missing_datasets(loaded, needed_sources(jobs, loaded), datasets_dir)
     lines = []
-    for run in needed_source_runs(loaded, missing):
+    for run in needed_source_runs(loaded, missing, needed_learners(jobs, loaded)):
         if not (run.out_dir / "summary.json").exists():
             c = run.config
             stop = f", until score {c.stop_score:g}" if c.stop_score is not None else ""

@@ -96,7 +96,8 @@ HOW_NOT_WHAT = {"threads"}
 # settings whose default changed to a value meaning the same: (old default, new default)
 # (a run older than a setting stores no value for it: None)
 LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", ""),
-                   "init": (None, ""), "select_steps": (None, 0)}
+                   "init": (None, ""), "select_steps": (None, 0),
+                   "inverse_warmup": (None, 500), "inverse_max_disagreement": (None, 0.1)}
 
 
 def _same_setting(key: str, stored, wanted) -> bool:
@@ -276,18 +277,23 @@ def _check_source_run(spec: DatasetSpec, path: Path) -> None:
 
 
 # -- source runs --------------------------------------------------------------------------
-def needed_source_runs(loaded: LoadedRecipe,
-                       missing: list[tuple[DatasetSpec, Path]]) -> list[RunSpec]:
-    """The recipe's source runs that a missing dataset is collected from (finished or not)."""
+def needed_source_runs(loaded: LoadedRecipe, missing: list[tuple[DatasetSpec, Path]],
+                       learners: list[LearnerSpec] = ()) -> list[RunSpec]:
+    """The recipe's source runs that a missing dataset is collected from, or a missing
+    learner is made of (``from_run``), finished or not."""
+    from rc_offline.learners.folder import is_learner
+
     wanted = {str(Path(spec.run_policy)) for spec, _ in missing if spec.run_policy}
+    wanted |= {str(Path(spec.from_run)) for spec in learners
+               if spec.from_run and not is_learner(spec.path)}
     return [run for run in loaded.source_runs() if str(run.out_dir) in wanted]
 
 
 def plan_source_runs(loaded: LoadedRecipe, missing: list[tuple[DatasetSpec, Path]],
-                     log: Log = _stderr) -> list[Job]:
+                     log: Log = _stderr, learners: list[LearnerSpec] = ()) -> list[Job]:
     """Jobs for the needed source runs not finished yet (their locks taken: release them).
     One another runner is training is waited for."""
-    specs, plan_log = needed_source_runs(loaded, missing), log
+    specs, plan_log = needed_source_runs(loaded, missing, learners), log
     while True:
         todo, counts = plan(specs, plan_log)
         if not counts["locked"]:
@@ -362,14 +368,30 @@ def learner_mismatch(spec: LearnerSpec) -> str | None:
     """Why the learner folder on disk is not the one ``spec`` pretrains (another dataset,
     by fingerprint, or other settings); None if it is."""
     from rc_offline.learners.folder import dataset_fingerprint, read_learner
+    from rc_offline.transfer.pretrain import TRAINING_SETTINGS
 
     info = read_learner(spec.path)
     if info.config["dataset"]["fingerprint"] != dataset_fingerprint(Path(spec.source)):
         return f"it was pretrained on another dataset than {spec.source} (fingerprints differ)"
     stored, wanted = info.config.get("pretrain", {}), dataclasses.asdict(spec.pretrain_spec())
-    wrong = [k for k in ("updates", "bc_weight", "batch_size", "init_alpha")
-             if stored.get(k) != wanted[k]]
+    if wanted["from_run"]:
+        return _run_learner_mismatch(info, wanted["from_run"])
+    wrong = [k for k in TRAINING_SETTINGS if stored.get(k) != wanted[k]]
+    wrong += ["from_run"] * bool(stored.get("from_run"))
     return f"its settings differ ({', '.join(wrong)})" if wrong else None
+
+
+def _run_learner_mismatch(info, run: str) -> str | None:
+    """Why a learner made ``--from-run`` is not the final policy of ``run`` as it is now."""
+    from rc_offline.learners.folder import file_sha256
+
+    made_from = info.config.get("run") or {}
+    if Path(made_from.get("path", "")) != Path(run):
+        return f"it is not made from the run {run}"
+    checkpoint = Path(run) / "checkpoint.safetensors"
+    if checkpoint.exists() and file_sha256(checkpoint) != made_from.get("checkpoint_sha256"):
+        return f"the run {run} was trained again after it was made (checkpoints differ)"
+    return None
 
 
 def ensure_learner(spec: LearnerSpec, log: Log = _stderr, progress: bool = False) -> None:
@@ -387,6 +409,12 @@ def ensure_learner(spec: LearnerSpec, log: Log = _stderr, progress: bool = False
             if partial.exists() or training_dir(path).exists():
                 log(f"resuming the pretraining of {path} on {spec.source}")
                 resume_pretrain(path, progress=progress)
+            elif spec.pretrain_spec().from_run:
+                log(f"making {path} from the policy of {spec.pretrain_spec().from_run} "
+                    "(no update; scored on its dataset's world)")
+                pretrain(spec.source, path, spec.pretrain_spec(), progress=progress,
+                         command=f"rc-offline pretrain --source {spec.source} --from-run "
+                         f"{spec.pretrain_spec().from_run} --out {path}")
             else:
                 log(f"pretraining {path} on {spec.source} "
                     f"({spec.pretrain_spec().updates} updates; every variant with init: "

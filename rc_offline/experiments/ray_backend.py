@@ -322,6 +322,7 @@ def _drive(ray: ModuleType, groups: list[JobGroup], missing: list[tuple[DatasetS
         pretrain_task)
     for spec in learners:  # a source's learner waits for its dataset, the runs for both
         deps = [datasets[spec.source]] if spec.source in datasets else []
+        deps += [made[str(Path(spec.from_run))]] if str(Path(spec.from_run)) in made else []
         datasets[spec.path] = pretrainer.remote(spec, cwd, *deps)
         collecting[datasets[spec.path]] = (spec.path, time.perf_counter(), "pretrain")
         log(f"pretraining {spec.path} (its own Ray task; the runs that start from it wait "

@@ -201,8 +201,10 @@ class Recipe:
                           "pretrained' (pretrained once, kept in learners/<dataset>)", {})
     start_learners: dict = spec("name -> rc-offline pretrain settings of another learner each "
                                 "source dataset gets (kept in learners/<dataset>-<name>), for "
-                                "variants' 'start_candidates: [name]', e.g. clone: "
-                                "{bc_weight: 2.5, updates: 20000}", {})
+                                "variants' 'init: name' or 'start_candidates: [name]', e.g. "
+                                "clone: {bc_weight: 2.5, updates: 20000}, or policy: "
+                                "{from_run: runs/sources/RUN} (the policy that wrote the data)",
+                                {})
     seeds: int = spec("seeds per variant (0 .. seeds-1)", 5, min=1)
 
     def validate(self) -> None:
@@ -228,6 +230,9 @@ class Recipe:
                 raise ValueError(f"field 'pretrain': unknown setting {key!r} "
                                  f"({suggest(str(key), known)})")
         for name, settings in self.start_learners.items():
+            if name == PRETRAINED:
+                raise ValueError(f"field 'start_learners': {name!r} is the name of the "
+                                 "learner 'init: pretrained' names; call it otherwise")
             if not isinstance(name, str) or not SAFE_NAME.fullmatch(name):
                 raise ValueError(f"field 'start_learners': names are lower-case letters, digits "
                                  f"and _, got {name!r}")
@@ -254,7 +259,8 @@ class Recipe:
 
 @dataclasses.dataclass(frozen=True)
 class LearnerSpec:
-    """A learner a recipe pretrains (once) for its variants with ``init: pretrained``."""
+    """A learner a recipe pretrains (once) for its variants with ``init: pretrained``, or
+    makes of a trained run (``start_learners: {NAME: {from_run: RUN}}``)."""
 
     source: str  # the dataset path
     path: str  # the learner folder
@@ -264,6 +270,11 @@ class LearnerSpec:
         from rc_offline.transfer.pretrain import PretrainSpec
 
         return PretrainSpec(**dict(self.settings))
+
+    @property
+    def from_run(self) -> str:
+        """The trained run the learner is made of (``from_run``), or ''."""
+        return str(dict(self.settings).get("from_run", ""))
 
 
 def pretrained_learner(source: str, learners_dir: str | Path = LEARNERS_DIR) -> str:
@@ -388,7 +399,7 @@ def load_recipe(name_or_path: str | Path, recipes_dir: Path = RECIPES_DIR,
     for c in configs.values():  # the variants' named starting candidates
         for name, settings in recipe.start_learners.items():
             path = start_learner(c.source[0], name, learners_dir) if c.source else None
-            if path in c.start_candidates:
+            if path in c.start_candidates or path == c.init:
                 learners[path] = LearnerSpec(c.source[0], path, tuple(sorted(settings.items())))
     loaded = LoadedRecipe(recipe, path, configs, learners)
     loaded.source_runs()  # their settings resolve, or the recipe fails here with one line
@@ -500,6 +511,11 @@ def variant_config(recipe: Recipe, name: str, path: Path,
                                  "variant's one source dataset; give it one source (or name "
                                  "a learner folder)")
         data["init"] = pretrained_learner(data["source"][0], learners_dir)
+    elif data.get("init") in recipe.start_learners:
+        if len(data.get("source", [])) != 1:
+            raise RcOfflineError(f"{where}: field 'init': {data['init']!r} is a learner of the "
+                                 "variant's one source dataset; give it one source")
+        data["init"] = start_learner(data["source"][0], data["init"], learners_dir)
     named = [c for c in data.get("start_candidates") or [] if c in recipe.start_learners]
     if named:
         if len(data.get("source", [])) != 1:

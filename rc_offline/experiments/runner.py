@@ -168,7 +168,8 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
         check_algorithms(todo)
         needed = needed_sources(todo, loaded)
         missing = missing_datasets(loaded, needed, datasets_dir)
-        trainings = plan_source_runs(loaded, missing, log)  # what the missing are made from
+        learners = needed_learners(todo, loaded)
+        trainings = plan_source_runs(loaded, missing, log, learners)  # what those are made from
         if backend == "ray":
             first = [f"{len(trainings)} source run(s) to train"] * bool(trainings) + \
                 [f"{len(missing)} dataset(s) to collect"] * bool(missing)
@@ -178,7 +179,7 @@ def run_recipe(loaded: LoadedRecipe, runs_dir: str | Path = "runs", seeds: int |
             results = ray_backend.execute(todo, missing, address=address, jobs=jobs,
                                           gpus_per_run=gpus_per_run, log=log,
                                           seeds_per_process=seeds_per_process or 1,
-                                          learners=needed_learners(todo, loaded),
+                                          learners=learners,
                                           trainings=trainings)
         else:
             for job in trainings:

@@ -228,6 +228,9 @@ _PRETRAIN_HELP = {
     "device": "auto, cpu or cuda",
     "source_robot": "robot card of a dataset without meta/rc_offline.json",
     "source_task": "task card of a dataset without meta/rc_offline.json",
+    "from_run": "a trained run directory: its final policy becomes the learner, no update "
+                "(the behaviour policy itself as a start; --source names the data transfers "
+                "from it learn from)",
 }
 
 

@@ -96,8 +96,11 @@ class TransferConfig:
                              "delta_r_dynamics on the source rewards), model (a target "
                              "dynamics model learned from both domains; its short rollouts "
                              "from source and target states join each batch, source "
-                             "transitions keep their rewards) or both",
-                             "classifier", choices=("classifier", "model", "both"))
+                             "transitions keep their rewards), both, or inverse (source "
+                             "actions relabelled with the target action that reproduces "
+                             "their next state: an inverse dynamics model fitted on the "
+                             "target steps, for gaps the classifiers cannot rank)",
+                             "classifier", choices=("classifier", "model", "both", "inverse"))
     actor_rows: str = spec("batch rows the actor and temperature losses use: all, or source "
                            "(the source data's rows, where BC anchors the actor; target steps "
                            "and model rollouts then train the critics only). ODRL recipes, "
@@ -123,6 +126,12 @@ class TransferConfig:
                                   "step took 11 ms on one core: docs/BENCHMARKS.md)", 2, min=1)
     model_warmup: int = spec("model mode: target transitions seen before the first rollout",
                              200, min=1)
+    inverse_warmup: int = spec("inverse mode: gradient steps of the inverse dynamics model "
+                               "before source actions are relabelled", 500, min=1)
+    inverse_max_disagreement: float = spec(
+        "inverse mode: a source row keeps its recorded action where the model's members "
+        "disagree by more than this (their std, in action units, averaged over dimensions)",
+        0.1, min=0.0)
     task_compensation: bool = spec("add delta_r_task = r_tgt - r_src", True)
     w_dynamics: float = spec("weight of delta_r_dynamics", 1.0, min=0.0)
     w_task: float = spec("weight of delta_r_task", 1.0, min=0.0)
@@ -278,7 +287,8 @@ FLAG_GROUPS: dict[str, tuple[str, ...]] = {
                      "classifier_warmup", "delta_r_center", "delta_r_clip", "dynamics_oracle",
                      "model_ensemble", "model_horizon", "model_fraction", "model_penalty",
                      "model_rollout_every", "model_rollout_starts", "model_data",
-                     "model_train_every", "model_warmup"),
+                     "model_train_every", "model_warmup", "inverse_warmup",
+                     "inverse_max_disagreement"),
     "learner": ("algorithm", "baseline", "init", "updates", "batch_size", "bc_weight",
                 "init_alpha", "reward_scale", "obs_normalization", "actor_rows",
                 "bc_feasibility", "awbc_beta", "beta", "r_co", "mix_alpha"),

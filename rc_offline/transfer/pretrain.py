@@ -10,6 +10,11 @@ model card.
 
 While it trains, the run lives in ``NAME.training.partial/`` beside the learner folder; at
 the end it moves into the folder as ``training/`` and the folder is written whole.
+
+``--from-run RUN`` makes a learner of a trained run's final policy instead (no offline update):
+the behaviour policy itself, for a user who holds the policy that wrote the data as well as the
+data. Under a shift it may start far above any learner of its data (Hopper under half gravity,
+docs/RESULTS.md "The field's shifts from a pretrained start").
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ PRETRAIN_UPDATES = 60_000
 PRETRAIN_BC_WEIGHT = 0.4
 SCORE_EPISODES = 50  # the evaluation set every goal is decided on (rc-offline evaluate's)
 ALGORITHM = "sac+bc"  # SAC with the TD3+BC-style term towards the data's actions
+RUN_ALGORITHM = "sac"  # --from-run: SAC trained online by the run, no offline update
 
 
 @dataclass
@@ -51,6 +57,11 @@ class PretrainSpec:
     device: str = "auto"
     source_robot: str = ""
     source_task: str = ""
+    from_run: str = ""  # a trained run whose final policy is the learner, no update made
+
+
+# what a learner made --from-run does not depend on: the settings of an offline training
+TRAINING_SETTINGS = ("updates", "bc_weight", "batch_size", "init_alpha")
 
 
 def training_dir(out: Path) -> Path:
@@ -117,6 +128,8 @@ def pretrain(source: str, out: Path, spec: PretrainSpec | None = None, seed: int
     out = Path(out)
     if out.exists() and not overwrite:
         raise RcOfflineError(f"{out}: already exists; pass --overwrite or choose --out")
+    if spec.from_run:
+        return learner_from_run(source, out, spec, command)
     partial = training_dir(out).with_name(training_dir(out).name + ".partial")
     if partial.exists() and not overwrite:
         raise RcOfflineError(f"{out}: a pretraining of it was interrupted ({partial}); "
@@ -159,20 +172,59 @@ def finish_learner(out: Path, training: Path, spec: PretrainSpec, command: str |
     import json
 
     from rc_offline.config import read_yaml
-    from rc_offline.data.buffer import resolve_root
-    from rc_offline.data.reading import read_info
     from rc_offline.transfer.rundir import load_checkpoint_meta, load_policy
 
     agent, meta = load_policy(training), load_checkpoint_meta(training)
     run_config = read_yaml(training / "config.yaml")
-    source = run_config["source"][0]
+    summary = json.loads((training / "summary.json").read_text())
+    config = learner_config(agent, run_config["source"][0], run_config["robot"],
+                            run_config["task"], spec, meta, command,
+                            wall_s=float(summary.get("wall_s", 0.0)))
+    return write_learner(out, agent.state_dict(), config, model_card(out, config), training)
+
+
+def learner_from_run(source: str, out: Path, spec: PretrainSpec, command: str | None) -> Path:
+    """The learner folder ``out`` holding the final policy of the trained run
+    ``spec.from_run`` (actor, critics, temperature, statistics), scored on the world of
+    ``source``, the dataset transfers from it learn from (typically the data that policy
+    wrote). Its layout must be the dataset's."""
+    from rc_offline.config import read_yaml
+    from rc_offline.learners.folder import file_sha256
+    from rc_offline.transfer.rundir import CHECKPOINT, load_checkpoint_meta, load_policy
+
+    run = Path(spec.from_run)
+    if not (run / "summary.json").is_file():
+        raise RcOfflineError(f"--from-run {run}: not a finished run (no summary.json); train "
+                             "it first (rc-offline transfer --baseline target ... --out "
+                             f"{run}) or name a run directory that has one")
+    robot, task, _ = dataset_world(source, spec)
+    run_config = read_yaml(run / "config.yaml")
+    ours, theirs = (_layout(robot, task),
+                    _layout(run_config["robot"], run_config["task"]))
+    if (ours.observation_names, ours.action_names) != (theirs.observation_names,
+                                                       theirs.action_names):
+        raise RcOfflineError(f"--from-run {run}: a policy of {run_config['robot']}/"
+                             f"{run_config['task']} does not fit the layout of {source} "
+                             f"({robot}/{task}); name a run of that robot family")
+    agent, meta = load_policy(run), load_checkpoint_meta(run)
+    config = learner_config(agent, source, robot, task, spec, meta, command, wall_s=0.0)
+    config["algorithm"] = RUN_ALGORITHM
+    config["run"] = {"path": str(run), "world": f"{run_config['robot']}/{run_config['task']}",
+                     "checkpoint_sha256": file_sha256(run / CHECKPOINT)}
+    return write_learner(out, agent.state_dict(), config, model_card(out, config))
+
+
+def learner_config(agent, source: str, robot: str, task: str, spec: PretrainSpec, meta: dict,
+                   command: str | None, wall_s: float) -> dict:
+    """A learner folder's config.json (less its format and model hash): the networks'
+    shape, the dataset's fingerprint and layout, the score on (``robot``, ``task``)."""
+    from rc_offline.data.buffer import resolve_root
+    from rc_offline.data.reading import read_info
+
     root = resolve_root(source)
     info = read_info(root)
-    robot, task = run_config["robot"], run_config["task"]
-    score = source_world_score(agent, robot, task, spec.score_episodes)
-    summary = json.loads((training / "summary.json").read_text())
     layout = _layout(robot, task)
-    config = {
+    return {
         "algorithm": ALGORITHM,
         "learner": agent.hparams(),
         "updates": int(meta["updates"]),
@@ -185,12 +237,12 @@ def finish_learner(out: Path, training: Path, spec: PretrainSpec, command: str |
         "layout": {"family": layout.family,
                    "observation_names": list(layout.observation_names),
                    "action_names": list(layout.action_names)},
-        "scores": {f"{robot}/{task}": score},
+        "scores": {f"{robot}/{task}": source_world_score(agent, robot, task,
+                                                         spec.score_episodes)},
         "pretrain": dataclasses.asdict(spec),
-        "wall_s": float(summary.get("wall_s", 0.0)),
+        "wall_s": wall_s,
         "command": command,
     }
-    return write_learner(out, agent.state_dict(), config, model_card(out, config), training)
 
 
 def _layout(robot: str, task: str):
@@ -218,18 +270,29 @@ def model_card(out: Path, config: dict) -> str:
     shown = "no reference" if score["score"] is None else f"{score['score']:.1f}"
     hidden = "x".join(str(h) for h in config["learner"]["config"]["hidden_sizes"])
     command = config.get("command") or f"rc-offline pretrain --source {dataset['source']}"
+    data = (f"the dataset `{dataset['source']}` ({dataset['frames']} frames, "
+            f"{dataset['episodes']} episodes; fingerprint `{dataset['fingerprint'][:16]}`)")
+    run = config.get("run")
+    if run:
+        origin = (f"The final policy of the trained run `{run['path']}` ({run['world']}), no "
+                  f"offline update: a start for transfers that learn from\n{data}.")
+        algorithm = f"{config['algorithm']} (twin critics {hidden}, trained online by the run)"
+    else:
+        origin = f"Pretrained by rc-offline on {data} alone,\nto start transfers from."
+        algorithm = (f"{config['algorithm']} (SAC, twin critics {hidden}, TD3+BC-style term, "
+                     f"weight {config['pretrain']['bc_weight']})")
+    kind = "a trained run's policy" if run else "an offline learner"
     return f"""---
 library_name: rc-offline
 tags: [robotics, reinforcement-learning, offline-rl, rc-offline]
 ---
-# {out.name}: an offline learner of {world}
+# {out.name}: {kind} of {world}
 
-Pretrained by rc-offline on the dataset `{dataset['source']}` alone ({dataset['frames']} frames,
-{dataset['episodes']} episodes; fingerprint `{dataset['fingerprint'][:16]}`), to start transfers from.
+{origin}
 
 | | |
 |---|---|
-| algorithm | {config['algorithm']} (SAC, twin critics {hidden}, TD3+BC-style term, weight {config['pretrain']['bc_weight']}) |
+| algorithm | {algorithm} |
 | updates | {config['updates']} (seed {config['seed']}, {config['wall_s']:.0f} s) |
 | observations / actions | {len(config['layout']['observation_names'])} / {len(config['layout']['action_names'])} ({config['layout']['family']}) |
 | {world}, {score['episodes']} evaluation episodes | return {score['return']:.1f} ± {score['return_std']:.1f}, normalised score {shown} |

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import torch
 
 from rc_offline.agents.sac import Batch, SACConfig
-from rc_offline.cards import load_robot, load_task
+from rc_offline.cards import card_family, load_robot, load_task
 from rc_offline.compensation.classifiers import ClassifierMember
+from rc_offline.compensation.inverse import InverseDynamics, InverseDynamicsConfig
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
 from rc_offline.envs.family import relabels_goals, target_reward
 from rc_offline.envs.layout import WorldLayout, layout_of
@@ -293,12 +294,20 @@ class TransferRun(Run):
         self.selection = (PolicySelection(config.select_steps, self.layout.episode_steps, seed)
                           if config.select_steps else None)
         self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
-                            if self.comp.dynamics and config.compensation != "model" else None)
+                            if self.comp.dynamics and config.compensation in ("classifier", "both")
+                            else None)
         self.reward_model = self._make_reward_model() if self.comp.task and (
             config.target_reward_model or not config.source_rewards) else None
         self.model_rollouts = (self._make_model_rollouts()
-                               if self.comp.dynamics and config.compensation != "classifier"
+                               if self.comp.dynamics and config.compensation in ("model", "both")
                                else None)
+        # drawn from a generator of its own: the other parts' random streams stay as they are
+        self.inverse = (InverseDynamics(self.layout.obs_dim, self.layout.act_dim,
+                                        InverseDynamicsConfig(), seed, self.device)
+                        if self.comp.dynamics and config.compensation == "inverse" else None)
+        self._inverse_stats_size = 0
+        if self.inverse is not None:  # after the common columns: other runs' CSVs unchanged
+            self.extra_metric_columns = ("inverse_loss", "relabelled_fraction", "action_shift")
         self._check_source_signals()
         self.updates = 0
         self.start_updates = start_updates(config)
@@ -576,6 +585,8 @@ class TransferRun(Run):
         if not self.config.source_rewards:  # reward-free demonstrations: r_src unknown (0)
             reward = torch.zeros_like(reward)
         stats: dict[str, torch.Tensor] = {}
+        if self.inverse is not None and self.inverse.steps >= self.config.inverse_warmup:
+            action, reward, stats = self._relabel_actions(obs, action, next_obs, reward, idx)
         # behaviour terms only on the fixed dataset (online rollouts are the policy's own
         # exploratory actions), BC where the recorded action was taken for the goal seen
         fixed = (idx < src.fixed_size).float()
@@ -612,6 +623,35 @@ class TransferRun(Run):
         if self.explorer.active and delta_dyn is not None:
             batch["delta"] = delta_dyn
         return batch, stats
+
+    def _relabel_actions(self, obs, action, next_obs, reward, idx):
+        """Source actions replaced by the target action that reproduces their next state,
+        where the inverse model's members agree; those rows' rewards recomputed with it
+        (the control cost changes) where the reward formula can be evaluated."""
+        relabelled, spread = self.inverse.predict(obs, next_obs)
+        agree = spread <= self.config.inverse_max_disagreement
+        new_action = torch.where(agree[:, None], relabelled, action)
+        signals = None if self.source.signals is None else self.source.signals[idx]
+        # the task's formula with the new action (with task compensation on, r_tgt is
+        # computed from it in _source_batch anyway)
+        if not self.comp.task and (signals is not None or card_family(self.task) == "reacher"):
+            reward = torch.where(agree, target_reward(self.task, obs, new_action, next_obs,
+                                                      signals), reward)
+        stats = {"relabelled_fraction": agree.float().mean(),
+                 "action_shift": (new_action - action).abs().mean()}
+        return new_action, reward, stats
+
+    def _update_inverse(self) -> dict[str, torch.Tensor]:
+        """One gradient step of the inverse dynamics model on the target steps; its input
+        statistics are refreshed each time the target data doubles."""
+        tb = self.target_buffer
+        if self.inverse is None or tb.size < 32:
+            return {}
+        if tb.size >= 2 * self._inverse_stats_size:
+            self.inverse.set_stats(tb.obs[: tb.size], tb.next_obs[: tb.size])
+            self._inverse_stats_size = tb.size
+        return self.inverse.update(tb.obs[: tb.size], tb.action[: tb.size],
+                                   tb.next_obs[: tb.size])
 
     def _target_batch(self, n: int) -> dict[str, torch.Tensor]:
         tb = self.target_buffer
@@ -712,6 +752,7 @@ class TransferRun(Run):
             self.online.step(lambda obs: self.agent.act(obs, deterministic=False))
         metrics = dict((yield from self._update_classifiers()))
         metrics.update((yield from self._update_reward_model()))
+        metrics.update(self._update_inverse())
         if self.model_rollouts is not None:
             if self.updates % self.config.model_train_every == 0:
                 metrics.update((yield from self.model_rollouts.train_step()))
@@ -745,6 +786,9 @@ class TransferRun(Run):
         out.update(self.target_buffer.tensors())
         if self.model_rollouts is not None:
             out.update(self.model_rollouts.tensors())
+        if self.inverse is not None:
+            out.update({f"inverse.{k}": v for k, v in self.inverse.state_dict().items()})
+            out["inverse.stats_size"] = torch.tensor(self._inverse_stats_size)
         if self.online is not None:
             out.update(self.source.online_tensors())
         out["explore.target"] = self.explorer.state_tensor()
@@ -768,6 +812,10 @@ class TransferRun(Run):
             self.target_buffer.load(tensors)
         if self.model_rollouts is not None:
             self.model_rollouts.load(tensors)
+        if self.inverse is not None:
+            self.inverse.load_state_dict({k[8:]: v for k, v in tensors.items()
+                                          if k.startswith("inverse.")})
+            self._inverse_stats_size = int(tensors["inverse.stats_size"])
         if self.online is not None:  # online episodes restart; the buffer is kept
             self.source.load_online(tensors)
         self.target.restore(meta["target"])
