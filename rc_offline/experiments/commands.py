@@ -91,8 +91,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                   f"{c.robot}/{c.task}  budget {c.budget}  updates {c.updates}{start}")
         learners = sorted({p for s in specs for p in (s.config.init, *s.config.start_candidates)}
                           & set(loaded.learners))
+        made = [p + (f" (of {loaded.learners[p].from_run})" if loaded.learners[p].from_run else "")
+                for p in learners]
         print(f"{loaded.id}: {len(specs)} runs" + (
-            f"; learners pretrained once if missing: {', '.join(learners)}" if learners else ""))
+            f"; learners made once if missing: {', '.join(made)}" if learners else ""))
         for line in _made_first(loaded, specs, args.datasets_dir):
             print(line)
         return 0
