@@ -255,6 +255,78 @@ def g3_g4_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+BUDGETS = {"low_r": 1_000, "high_r": 10_000}
+# Each line of the figure: a compensation (variant name middle) from a start (name ending).
+LINES = {"no_dyn": ("none", "tab:gray"), "algo": ("Δr_dyn", "tab:blue"),
+         "inverse": ("inverse", "tab:green"), "model": ("model", "tab:orange"),
+         "both": ("both", "tab:red")}
+
+
+def plot_rows(rows: list[dict], out_png: Path) -> Path:
+    """Score against target steps: a row of panels per robot, one panel per shift; every
+    compensation from each start as a line from the start's zero-shot (at 0 target steps)
+    through its 1k and 10k finals, mean ± std over seeds; target-only SAC as points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    robots = sorted({r["recipe"].split("-")[1] for r in rows}, key=ROBOTS.index)
+    fig, axes = plt.subplots(len(robots), len(KINDS), figsize=(3.6 * len(KINDS),
+                             3.0 * len(robots)), squeeze=False, sharex=True)
+    for row in rows:
+        robot, kind = row["recipe"].split("-")[1:3]
+        if kind not in KINDS:
+            continue
+        ax = axes[robots.index(robot)][KINDS.index(kind)]
+        _plot_row(ax, row)
+        ax.set_title(f"{robot} {kind}", fontsize=9)
+    for robot_axes, robot in zip(axes, robots, strict=True):
+        for ax, kind in zip(robot_axes, KINDS, strict=True):
+            if not ax.lines:
+                ax.set_title(f"{robot} {kind}", fontsize=9)
+                ax.text(0.5, 0.5, "not measured", ha="center", transform=ax.transAxes)
+    for ax in axes[-1]:
+        ax.set_xlabel("target steps")
+    for ax_row in axes:
+        ax_row[0].set_ylabel("ODRL score (50 ep.)")
+    legend = {}  # one legend for the figure, of every line drawn in any panel
+    for ax in axes.flat:
+        handles, labels = ax.get_legend_handles_labels()
+        legend.update(zip(labels, handles, strict=True))
+    fig.legend(list(legend.values()), list(legend), loc="lower center",
+               ncol=max(1, min(len(legend), 6)), fontsize=8)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png
+
+
+def _plot_row(ax, row: dict) -> None:
+    ax.set_xscale("symlog", linthresh=1000)
+    ax.set_xticks([0, 1000, 10000], ["0", "1k", "10k"])
+    starts = {"": row["pretrained"], "_policy": row["medium"]}
+    for middle, (label, colour) in LINES.items():
+        for start, style in zip(STARTS, ("-", "--"), strict=True):
+            xs, means, stds = [0], [starts[start]], [0.0]
+            for prefix, steps in BUDGETS.items():
+                scores = row["variants"].get(f"{prefix}_{middle}{start}")
+                if scores:
+                    xs.append(steps)
+                    means.append(float(np.mean(scores)))
+                    stds.append(float(np.std(scores)))
+            if len(xs) == 1 or starts[start] is None:
+                continue
+            name = f"{label}, from the {'data' + chr(39) + 's policy' if start else 'learner'}"
+            ax.errorbar(xs, means, yerr=stds, color=colour, linestyle=style, marker="o",
+                        markersize=3, capsize=2, label=name)
+    for variant, steps in (("target", 1000), ("target_high_r", 10000)):
+        if scores := row["variants"].get(variant):
+            ax.errorbar([steps], [np.mean(scores)], yerr=[np.std(scores)], color="black",
+                        marker="x", linestyle="", label="target-only SAC")
+
+
 def _f(value: float | None) -> str:
     return "—" if value is None or (isinstance(value, float) and math.isnan(value)) \
         else f"{value:.1f}"
@@ -274,6 +346,8 @@ def main() -> None:
                         "source world and four shifts")
     parser.add_argument("--groups", nargs="+", type=Path, default=[], metavar="DIR",
                         help="also: transfers run outside a recipe (DIR/seed<k>)")
+    parser.add_argument("--figure", type=Path, default=None, metavar="PNG",
+                        help="also: score against target steps, a row of panels per robot")
     args = parser.parse_args()
     torch.set_num_threads(1)
     evals = Evaluations(args.cache, args.episodes)
@@ -292,6 +366,8 @@ def main() -> None:
     print("\n".join(g2_lines(rows)))
     print("\nG3 and G4:")
     print("\n".join(g3_g4_lines(rows)))
+    if args.figure:
+        print(f"\nwrote {plot_rows(rows, args.figure)}")
     print("\n" + "\n".join(selection_and_compute(args.runs_dir, recipes, args.learners_dir,
                                                   args.robots)))
 

@@ -69,7 +69,7 @@ def test_inverse_mode_relabels_the_source_actions_where_the_members_agree(tmp_pa
     idx = run.source.indices(64, run.generator)
     recorded = run.source.action[idx]
     changed = (batch["action"] != recorded).any(1)
-    assert 0 < float(stats["relabelled_fraction"]) and changed.float().mean() == pytest.approx(
+    assert float(stats["relabelled_fraction"]) > 0 and changed.float().mean() == pytest.approx(
         float(stats["relabelled_fraction"]))
     assert float(stats["action_shift"]) > 0
     # the control cost follows the new action: the rewards of relabelled rows change
