@@ -260,6 +260,7 @@ BUDGETS = {"low_r": 1_000, "high_r": 10_000}
 LINES = {"no_dyn": ("none", "tab:gray"), "algo": ("Δr_dyn", "tab:blue"),
          "inverse": ("inverse", "tab:green"), "model": ("model", "tab:orange"),
          "both": ("both", "tab:red")}
+START_LABELS = {"": "from the learner", "_policy": "from the data's policy"}
 
 
 def plot_rows(rows: list[dict], out_png: Path) -> Path:
@@ -276,15 +277,12 @@ def plot_rows(rows: list[dict], out_png: Path) -> Path:
                              3.0 * len(robots)), squeeze=False, sharex=True)
     for row in rows:
         robot, kind = row["recipe"].split("-")[1:3]
-        if kind not in KINDS:
-            continue
-        ax = axes[robots.index(robot)][KINDS.index(kind)]
-        _plot_row(ax, row)
-        ax.set_title(f"{robot} {kind}", fontsize=9)
+        if kind in KINDS:
+            _plot_row(axes[robots.index(robot)][KINDS.index(kind)], row)
     for robot_axes, robot in zip(axes, robots, strict=True):
         for ax, kind in zip(robot_axes, KINDS, strict=True):
+            ax.set_title(f"{robot} {kind}", fontsize=9)
             if not ax.lines:
-                ax.set_title(f"{robot} {kind}", fontsize=9)
                 ax.text(0.5, 0.5, "not measured", ha="center", transform=ax.transAxes)
     for ax in axes[-1]:
         ax.set_xlabel("target steps")
@@ -309,6 +307,8 @@ def _plot_row(ax, row: dict) -> None:
     starts = {"": row["pretrained"], "_policy": row["medium"]}
     for middle, (label, colour) in LINES.items():
         for start, style in zip(STARTS, ("-", "--"), strict=True):
+            if starts[start] is None:
+                continue
             xs, means, stds = [0], [starts[start]], [0.0]
             for prefix, steps in BUDGETS.items():
                 scores = row["variants"].get(f"{prefix}_{middle}{start}")
@@ -316,11 +316,10 @@ def _plot_row(ax, row: dict) -> None:
                     xs.append(steps)
                     means.append(float(np.mean(scores)))
                     stds.append(float(np.std(scores)))
-            if len(xs) == 1 or starts[start] is None:
+            if len(xs) == 1:
                 continue
-            name = f"{label}, from the {'data' + chr(39) + 's policy' if start else 'learner'}"
             ax.errorbar(xs, means, yerr=stds, color=colour, linestyle=style, marker="o",
-                        markersize=3, capsize=2, label=name)
+                        markersize=3, capsize=2, label=f"{label}, {START_LABELS[start]}")
     for variant, steps in (("target", 1000), ("target_high_r", 10000)):
         if scores := row["variants"].get(variant):
             ax.errorbar([steps], [np.mean(scores)], yerr=[np.std(scores)], color="black",

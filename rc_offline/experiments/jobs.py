@@ -374,8 +374,8 @@ def learner_mismatch(spec: LearnerSpec) -> str | None:
     if info.config["dataset"]["fingerprint"] != dataset_fingerprint(Path(spec.source)):
         return f"it was pretrained on another dataset than {spec.source} (fingerprints differ)"
     stored, wanted = info.config.get("pretrain", {}), dataclasses.asdict(spec.pretrain_spec())
-    if wanted["from_run"]:
-        return _run_learner_mismatch(info, wanted["from_run"])
+    if spec.from_run:
+        return _run_learner_mismatch(info, spec.from_run)
     wrong = [k for k in TRAINING_SETTINGS if stored.get(k) != wanted[k]]
     wrong += ["from_run"] * bool(stored.get("from_run"))
     return f"its settings differ ({', '.join(wrong)})" if wrong else None
@@ -409,12 +409,12 @@ def ensure_learner(spec: LearnerSpec, log: Log = _stderr, progress: bool = False
             if partial.exists() or training_dir(path).exists():
                 log(f"resuming the pretraining of {path} on {spec.source}")
                 resume_pretrain(path, progress=progress)
-            elif spec.pretrain_spec().from_run:
-                log(f"making {path} from the policy of {spec.pretrain_spec().from_run} "
+            elif spec.from_run:
+                log(f"making {path} from the policy of {spec.from_run} "
                     "(no update; scored on its dataset's world)")
                 pretrain(spec.source, path, spec.pretrain_spec(), progress=progress,
                          command=f"rc-offline pretrain --source {spec.source} --from-run "
-                         f"{spec.pretrain_spec().from_run} --out {path}")
+                         f"{spec.from_run} --out {path}")
             else:
                 log(f"pretraining {path} on {spec.source} "
                     f"({spec.pretrain_spec().updates} updates; every variant with init: "

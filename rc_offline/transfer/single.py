@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from rc_offline.agents.sac import Batch, SACConfig
-from rc_offline.cards import card_family, load_robot, load_task
+from rc_offline.cards import load_robot, load_task
 from rc_offline.compensation.classifiers import ClassifierMember
 from rc_offline.compensation.inverse import InverseDynamics, InverseDynamicsConfig
 from rc_offline.envs.evaluation import ActorPolicy, evaluate, references
@@ -506,6 +506,11 @@ class TransferRun(Run):
             return reward
         if self.reward_model is not None:
             return self.reward_model.predict(obs, action, next_obs)
+        return self._task_formula(obs, action, next_obs, idx)
+
+    def _task_formula(self, obs, action, next_obs, idx) -> torch.Tensor:
+        """The target task's reward formula on source rows ``idx`` (their recorded reward
+        signals where the world's reward needs them)."""
         signals = None if self.source.signals is None else self.source.signals[idx]
         return target_reward(self.task, obs, action, next_obs, signals)
 
@@ -631,12 +636,12 @@ class TransferRun(Run):
         relabelled, spread = self.inverse.predict(obs, next_obs)
         agree = spread <= self.config.inverse_max_disagreement
         new_action = torch.where(agree[:, None], relabelled, action)
-        signals = None if self.source.signals is None else self.source.signals[idx]
         # the task's formula with the new action (with task compensation on, r_tgt is
         # computed from it in _source_batch anyway)
-        if not self.comp.task and (signals is not None or card_family(self.task) == "reacher"):
-            reward = torch.where(agree, target_reward(self.task, obs, new_action, next_obs,
-                                                      signals), reward)
+        if not self.comp.task and (self.source.signals is not None
+                                   or not self.layout.signal_names):
+            reward = torch.where(agree, self._task_formula(obs, new_action, next_obs, idx),
+                                 reward)
         stats = {"relabelled_fraction": agree.float().mean(),
                  "action_shift": (new_action - action).abs().mean()}
         return new_action, reward, stats
