@@ -36,15 +36,20 @@ variants:
   low_r_inverse_policy: {budget: low_r, init: policy, compensation: inverse, select_steps: 250}  # the inverse mode from the same start
   low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
   low_r_inverse: {budget: low_r, compensation: inverse, select_steps: 250}  # source actions relabelled by an inverse dynamics model of the target steps
+  low_r_inverse_avg: {budget: low_r, compensation: inverse, select_steps: 250, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
   low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
   high_r_algo: {budget: high_r, select_steps: 2000}  # Delta r_dyn (classifiers)
   high_r_no_dyn: {budget: high_r, dynamics_compensation: false, select_steps: 2000}  # ablation: no dynamics compensation
+  high_r_no_dyn_avg: {budget: high_r, dynamics_compensation: false, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   high_r_algo_policy: {budget: high_r, init: policy, select_steps: 2000}  # Delta r_dyn from the policy that wrote the data
+  high_r_algo_policy_avg: {budget: high_r, init: policy, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   high_r_no_dyn_policy: {budget: high_r, init: policy, dynamics_compensation: false, select_steps: 2000}  # no compensation, from the same start
+  high_r_no_dyn_policy_avg: {budget: high_r, init: policy, dynamics_compensation: false, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   high_r_inverse_policy: {budget: high_r, init: policy, compensation: inverse, select_steps: 2000}  # the inverse mode from the same start
   high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
   high_r_inverse: {budget: high_r, compensation: inverse, select_steps: 2000}  # source actions relabelled by an inverse dynamics model of the target steps
+  high_r_inverse_avg: {budget: high_r, compensation: inverse, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
   high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
   target: {baseline: target, budget: low_r, init: ""}  # SAC on the target only, same budget

@@ -109,6 +109,9 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
         assert loaded.configs["high_r_online"].source_online
     if kind in ODRL_SHIFTS:  # the inverse mode, and the policy that wrote the data as a start
         assert loaded.configs["high_r_inverse"].compensation == "inverse"
+        averaged = loaded.configs["high_r_inverse_avg"]
+        assert averaged.actor_average == 0.001 and averaged.compensation == "inverse"
+        assert loaded.configs["high_r_inverse"].actor_average == 0.0
         policy = loaded.configs["low_r_algo_policy"].init
         assert policy == f"learners/{src.name}-policy"
         assert loaded.learners[policy].from_run == src.run_policy

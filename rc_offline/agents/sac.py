@@ -83,6 +83,10 @@ class SACConfig:
     bf16_matmul: bool = spec("run network matmuls in bfloat16 autocast (fp32 weights, losses "
                              "and optimiser); faster on CPUs with AMX/AVX512-BF16 and on GPUs, "
                              "not bit-identical to fp32", False)
+    actor_average: float = spec("Polyak rate of an average of the actor's weights over its "
+                                "updates (avg <- (1-rate) avg + rate actor; the average "
+                                "starts at the loaded actor); 0 keeps no average",
+                                0.0, min=0.0, max=1.0)
     grad_clip_norm: float | None = spec("clip actor and critic gradient norms to this value; "
                                         "None disables clipping", None, min=0.0,
                                         strict_min=True)
@@ -409,6 +413,9 @@ class SAC:
         self.actor_optim = FusedAdam(self._actor_params, cfg.actor_lr)
         self.critic_optim = FusedAdam(self._critic_params, cfg.critic_lr)
         self.alpha_optim = FusedAdam([self.log_alpha], cfg.alpha_lr)
+        # the averaged actor: a copy of the actor's stacked weights, in _actor_params' order
+        self._actor_average = ([p.detach().clone() for p in self._actor_params]
+                               if cfg.actor_average > 0.0 else None)
         if init:
             for k in range(seeds):
                 self.init_seed(k)
@@ -425,6 +432,24 @@ class SAC:
         with torch.no_grad():
             for target, online in zip(self._target_params, self._critic_params, strict=True):
                 target[2 * k:2 * k + 2] = online[2 * k:2 * k + 2]
+        self.reset_actor_average(k)
+
+    def reset_actor_average(self, k: int) -> None:
+        """Seed ``k``'s averaged actor restarts at its current actor."""
+        if self._actor_average is not None:
+            with torch.no_grad():
+                for avg, p in zip(self._actor_average, self._actor_params, strict=True):
+                    avg[k] = p[k]
+
+    def use_actor_average(self, k: int) -> None:
+        """Seed ``k``'s actor becomes its averaged actor (the end of a run that averages:
+        the last actor alone swings with the critics' latest errors)."""
+        if self._actor_average is None:
+            raise RuntimeError("SAC.use_actor_average: actor_average is 0, no average kept")
+        with torch.no_grad():
+            for avg, p in zip(self._actor_average, self._actor_params, strict=True):
+                p[k] = avg[k]
+        self.actor.weights_changed()
 
     # ------------------------------------------------------------------ learning
     def _autocast(self):
@@ -521,6 +546,9 @@ class SAC:
             actor_loss = _masked_mean(alpha_s * log_prob - q_pi, rows)
         self.actor_optim.minimize(actor_loss.sum(), cfg.grad_clip_norm, self.seeds)
         self.actor.weights_changed()
+        if self._actor_average is not None:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._actor_average, self._actor_params, cfg.actor_average)
 
         # --- temperature: drive the policy entropy towards target_entropy
         log_prob = log_prob.detach()
@@ -586,6 +614,11 @@ class SAC:
             out[f"{prefix}.scaler.mean"] = (module.scaler.mean[:, 0], one)
             out[f"{prefix}.scaler.inv_std"] = (module.scaler.inv_std[:, 0], one)
         out["log_alpha"] = (self.log_alpha, one)
+        if self._actor_average is not None:  # the actor's names and layout, W then b
+            names = [n for n in out if n.startswith(("actor.trunk.", "actor.head."))]
+            for name, avg, i in zip(names, self._actor_average, range(len(names)),
+                                    strict=True):
+                out[f"actor_average.{name[6:]}"] = (linear_layout(avg, bias=i % 2 == 1), one)
         for name, opt in self._optimizers().items():
             index = two if name == "critic" else one
             for i, (m, v) in enumerate(zip(opt.exp_avg, opt.exp_avg_sq, strict=True)):
@@ -612,11 +645,13 @@ class SAC:
         for prefix in ("actor", "critic", "critic_target"):
             state.setdefault(f"{prefix}.scaler.mean", torch.zeros(self.obs_dim))
             state.setdefault(f"{prefix}.scaler.inv_std", torch.ones(self.obs_dim))
-        write_seed(self._seed_slices(seed), state, ("optim.",), "SAC")
+        write_seed(self._seed_slices(seed), state, ("optim.", "actor_average."), "SAC")
         for name, opt in self._optimizers().items():
             opt.load_step_state(state, f"optim.{name}.")
         self.num_updates = int(state["num_updates"])
         self.actor.weights_changed()
+        if not any(k.startswith("actor_average.") for k in state):
+            self.reset_actor_average(seed)  # a learner without one: average from its actor
 
     def _optimizers(self) -> dict[str, FusedAdam]:
         return {"actor": self.actor_optim, "critic": self.critic_optim, "alpha": self.alpha_optim}
@@ -676,6 +711,9 @@ class SeedMember(StackMember):
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         return self.stack.act(obs, deterministic, seed=self.k)
+
+    def use_actor_average(self) -> None:
+        self.stack.use_actor_average(self.k)
 
     def update(self, batch: Batch) -> dict[str, Tensor]:
         """One update of a learner with this seed alone; stacked seeds update together."""

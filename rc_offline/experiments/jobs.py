@@ -97,7 +97,8 @@ HOW_NOT_WHAT = {"threads"}
 # (a run older than a setting stores no value for it: None)
 LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", ""),
                    "init": (None, ""), "select_steps": (None, 0),
-                   "inverse_warmup": (None, 500), "inverse_max_disagreement": (None, 0.1)}
+                   "inverse_warmup": (None, 500), "inverse_max_disagreement": (None, 0.1),
+                   "actor_average": (None, 0.0)}
 
 
 def _same_setting(key: str, stored, wanted) -> bool:

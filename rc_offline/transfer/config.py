@@ -206,6 +206,12 @@ class TransferConfig:
     awbc_beta: float = spec("advantage-weighted BC on source samples with relabelled goals: "
                             "temperature in units of mean |Q| (0 = off: those samples get "
                             "no behaviour term)", 0.0, min=0.0)
+    actor_average: float = spec("Polyak rate of an average of the actor's weights, from "
+                                "the start through every update; the run ends with the "
+                                "averaged actor, which the do-no-harm rule then weighs "
+                                "against the start (0 = the last actor, whose score swings "
+                                "between updates with the critics' errors)", 0.0,
+                                min=0.0, max=1.0)
     obs_normalization: bool = spec("standardise observations inside actor and critics with "
                                    "the mean and std of the source samples trained on (TD3+BC "
                                    "does the same); the target baseline, with no source, "
@@ -291,7 +297,7 @@ FLAG_GROUPS: dict[str, tuple[str, ...]] = {
                      "inverse_max_disagreement"),
     "learner": ("algorithm", "baseline", "init", "updates", "batch_size", "bc_weight",
                 "init_alpha", "reward_scale", "obs_normalization", "actor_rows",
-                "bc_feasibility", "awbc_beta", "beta", "r_co", "mix_alpha"),
+                "bc_feasibility", "awbc_beta", "actor_average", "beta", "r_co", "mix_alpha"),
     "evaluation and output": ("eval_every", "eval_episodes", "stop_score", "checkpoint_every"),
     "execution": ("device", "threads"),
 }

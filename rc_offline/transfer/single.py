@@ -359,7 +359,7 @@ class TransferRun(Run):
             "hidden_sizes": tuple(self.init.hparams["config"]["hidden_sizes"])}
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha,
-                         **shape)
+                         actor_average=cfg.actor_average, **shape)
 
     def _start_from_init(self, info=None, state=None) -> dict[str, torch.Tensor] | None:
         """Load the pretrained learner (--init, or ``info``; its tensors ``state`` where
@@ -371,7 +371,9 @@ class TransferRun(Run):
             return None
         state = load_learner_state(info) if state is None else state
         try:
-            self.agent.load_state_dict({**self.agent.state_dict(), **state,
+            ours = {k: v for k, v in self.agent.state_dict().items()
+                    if not k.startswith("actor_average.")}  # the average restarts here
+            self.agent.load_state_dict({**ours, **state,
                                         "num_updates": torch.tensor(0, dtype=torch.int64)})
         except (RuntimeError, ValueError) as err:
             raise RcOfflineError(f"{info.path}: its tensors do not fit its config.json "
@@ -767,8 +769,11 @@ class TransferRun(Run):
         metrics.update((yield self.agent, batch))
         metrics.update(stats)
         self.updates += 1
-        if self.selection is not None and self.updates == self.config.updates:
-            self._select_final()
+        if self.updates == self.config.updates:
+            if self.config.actor_average:
+                self.agent.use_actor_average()
+            if self.selection is not None:
+                self._select_final()
         return metrics
 
     # -- evaluation, checkpoints -------------------------------------------------------------
