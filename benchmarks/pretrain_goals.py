@@ -36,7 +36,9 @@ KINDS = ("gravity", "friction", "kinematic", "morph")
 REAL_GAPS = {"odrl-halfcheetah-gravity", "odrl-halfcheetah-kinematic", "odrl-halfcheetah-morph",
              "odrl-hopper-gravity", "odrl-hopper-friction", "odrl-hopper-morph"}
 COMPENSATED = ("algo", "model", "both", "inverse")  # variants that compensate the dynamics gap
-STARTS = ("", "_policy")  # variant name endings: the pretrained learner, the data's own policy
+# variant name endings: the pretrained learner, the data's own policy, each ending with the
+# averaged actor (actor_average)
+STARTS = ("", "_policy", "_avg", "_policy_avg")
 MEDIUM_RUNS = {"halfcheetah": "runs/sources/halfcheetah-v5-utd0.25",
                "hopper": "runs/sources/hopper-v5-utd0.5",
                "walker2d": "runs/sources/walker2d-v5-utd0.5"}
@@ -49,35 +51,45 @@ class Evaluations:
         self.cache, self.episodes = cache, episodes
         self.known = json.loads(cache.read_text()) if cache.exists() else {}
 
-    def _key(self, path: Path, robot: str, task: str) -> str | None:
+    def _key(self, path: Path, robot: str, task: str, discarded: bool) -> str | None:
         weights = path / ("model.safetensors" if (path / "config.json").exists()
                           else "checkpoint.safetensors")
         if not weights.exists():
             return None
         stat = weights.stat()
-        return f"{path}|{stat.st_size}|{stat.st_mtime_ns}|{robot}/{task}|{self.episodes}"
+        key = f"{path}|{stat.st_size}|{stat.st_mtime_ns}|{robot}/{task}|{self.episodes}"
+        return key + "|discarded" if discarded else key
 
-    def score(self, path: str | Path, robot: str, task: str) -> float | None:
-        """Normalised score of ``path``'s deterministic policy on ``robot/task``."""
+    def score(self, path: str | Path, robot: str, task: str,
+              discarded: bool = False) -> float | None:
+        """Normalised score of ``path``'s deterministic policy on ``robot/task``;
+        ``discarded``: of the learned actor the do-no-harm rule turned down (None where the
+        run kept none)."""
         path = Path(path)
-        key = self._key(path, robot, task)
+        key = self._key(path, robot, task, discarded)
         if key is None:
             return None
         if key not in self.known:
-            self.known[key] = self._evaluate(path, robot, task)
+            self.known[key] = self._evaluate(path, robot, task, discarded)
             self.cache.parent.mkdir(parents=True, exist_ok=True)
             self.cache.write_text(json.dumps(self.known, indent=1))
         return self.known[key]
 
-    def _evaluate(self, path: Path, robot: str, task: str) -> float:
+    def _evaluate(self, path: Path, robot: str, task: str, discarded: bool) -> float | None:
         from rc_offline.envs.evaluation import ActorPolicy, evaluate, normalised_score
+        from rc_offline.errors import RcOfflineError
         from rc_offline.learners.folder import is_learner, load_agent, read_learner
         from rc_offline.transfer.rundir import load_policy
 
-        agent = load_agent(read_learner(path)) if is_learner(path) else load_policy(path)
+        try:
+            agent = (load_agent(read_learner(path)) if is_learner(path)
+                     else load_policy(path, discarded=discarded))
+        except RcOfflineError:  # a run that kept no discarded actor
+            return None
         result = evaluate(ActorPolicy(agent.act), robot, task, self.episodes)
         score = normalised_score(result.mean_return, robot, task, self.episodes)
-        print(f"  evaluated {path} on {robot}/{task}: {score:.1f}", flush=True)
+        print(f"  evaluated {path}{' (discarded)' * discarded} on {robot}/{task}: "
+              f"{score:.1f}", flush=True)
         return score
 
 
@@ -184,6 +196,29 @@ def selection_and_compute(runs: Path, recipes: list[str], learners: Path,
             f"learners read above: {pretrain_s / 3600:.2f} core-hours"]
 
 
+def rule_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str]:
+    """What the do-no-harm rule bought: in each run where it kept the start, the learned
+    actor it turned down against the start it kept, on the 50 episodes."""
+    lines, costs = [], []
+    for recipe in recipes:
+        for variant, config in load_recipe(recipe).configs.items():
+            for run in seeds_of(runs, recipe, variant):
+                if _chosen(run) != "initial":
+                    continue
+                learned = evals.score(run, config.robot, config.task, discarded=True)
+                if learned is None:  # run before discarded actors were kept
+                    continue
+                kept = evals.score(run, config.robot, config.task)
+                costs.append(kept - learned)
+                lines.append(f"- {recipe} {variant} {run.name}: kept the start {kept:.1f}, "
+                             f"turned down {learned:.1f} ({kept - learned:+.1f})")
+    if costs:
+        lines.append(f"the rule's gain over the actors it turned down: {np.mean(costs):+.1f} "
+                     f"on average over {len(costs)} runs (from {min(costs):+.1f} to "
+                     f"{max(costs):+.1f})")
+    return lines
+
+
 def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> dict:
     """Zero-shots and each variant's 50-episode final scores on the recipe's target."""
     loaded = load_recipe(recipe)
@@ -260,7 +295,10 @@ BUDGETS = {"low_r": 1_000, "high_r": 10_000}
 LINES = {"no_dyn": ("none", "tab:gray"), "algo": ("Δr_dyn", "tab:blue"),
          "inverse": ("inverse", "tab:green"), "model": ("model", "tab:orange"),
          "both": ("both", "tab:red")}
-START_LABELS = {"": "from the learner", "_policy": "from the data's policy"}
+START_LABELS = {"": "from the learner", "_policy": "from the data's policy",
+                "_avg": "from the learner, averaged actor",
+                "_policy_avg": "from the data's policy, averaged actor"}
+START_STYLES = {"": "-", "_policy": "--", "_avg": ":", "_policy_avg": "-."}
 
 
 def plot_rows(rows: list[dict], out_png: Path) -> Path:
@@ -276,7 +314,8 @@ def plot_rows(rows: list[dict], out_png: Path) -> Path:
     fig, axes = plt.subplots(len(robots), len(KINDS), figsize=(3.6 * len(KINDS),
                              3.0 * len(robots)), squeeze=False, sharex=True)
     for row in rows:
-        robot, kind = row["recipe"].split("-")[1:3]
+        robot, *kind = row["recipe"].split("-")[1:]
+        kind = "-".join(kind)  # a -replay recipe has no panel of its own
         if kind in KINDS:
             _plot_row(axes[robots.index(robot)][KINDS.index(kind)], row)
     for robot_axes, robot in zip(axes, robots, strict=True):
@@ -304,12 +343,12 @@ def plot_rows(rows: list[dict], out_png: Path) -> Path:
 def _plot_row(ax, row: dict) -> None:
     ax.set_xscale("symlog", linthresh=1000)
     ax.set_xticks([0, 1000, 10000], ["0", "1k", "10k"])
-    starts = {"": row["pretrained"], "_policy": row["medium"]}
     for middle, (label, colour) in LINES.items():
-        for start, style in zip(STARTS, ("-", "--"), strict=True):
-            if starts[start] is None:
+        for start, style in START_STYLES.items():
+            zero_shot = row["medium" if "_policy" in start else "pretrained"]
+            if zero_shot is None:
                 continue
-            xs, means, stds = [0], [starts[start]], [0.0]
+            xs, means, stds = [0], [zero_shot], [0.0]
             for prefix, steps in BUDGETS.items():
                 scores = row["variants"].get(f"{prefix}_{middle}{start}")
                 if scores:
@@ -365,6 +404,9 @@ def main() -> None:
     print("\n".join(g2_lines(rows)))
     print("\nG3 and G4:")
     print("\n".join(g3_g4_lines(rows)))
+    if rule := rule_lines(evals, args.runs_dir, recipes):
+        print("\nThe do-no-harm rule, where it kept the start:")
+        print("\n".join(rule))
     if args.figure:
         print(f"\nwrote {plot_rows(rows, args.figure)}")
     print("\n" + "\n".join(selection_and_compute(args.runs_dir, recipes, args.learners_dir,

@@ -50,6 +50,7 @@ variants:
   high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
   high_r_inverse: {budget: high_r, compensation: inverse, select_steps: 2000}  # source actions relabelled by an inverse dynamics model of the target steps
   high_r_inverse_avg: {budget: high_r, compensation: inverse, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
+  high_r_inverse_20k: {budget: high_r, compensation: inverse, select_steps: 2000, updates: 20000, eval_every: 5000, checkpoint_every: 2000}  # the inverse mode with four times the updates (what more compute buys at 10k)
   high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
   high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
   target: {baseline: target, budget: low_r, init: ""}  # SAC on the target only, same budget

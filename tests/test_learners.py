@@ -281,6 +281,8 @@ def test_a_run_with_start_candidates_resumes_to_the_uninterrupted_run(tmp_path, 
     ours, theirs = (load_file(str(tmp_path / d / "checkpoint.safetensors"))
                     for d in ("again", "whole"))
     assert all(torch.equal(ours[k], theirs[k]) for k in theirs if k.startswith("agent.actor"))
+    turned_down = [k for k in theirs if k.startswith("discarded.actor.")]
+    assert turned_down and all(torch.equal(ours[k], theirs[k]) for k in turned_down)
     start = load_file(str(other / "model.safetensors"))
     assert all(torch.equal(ours[f"agent.{k}"], v) for k, v in start.items()
                if k.startswith("actor."))  # the candidate's actor, kept
@@ -363,3 +365,36 @@ def test_pretrain_refuses_bad_input_in_one_line(reacher_learner, cli):
     cli(["pretrain", "--source", data, "--out", learner], "already exists", "--overwrite")
     cli(["pretrain", "--resume", "learners/none"], "no pretraining to resume")
     cli(["pretrain", "--source", data, "--updates", "0"], "--updates 0")
+
+
+def test_the_actor_the_rule_turned_down_stays_in_the_run(tmp_path, reacher_learner, monkeypatch):
+    """Where the start wins, the learned final actor is kept beside it (``discarded.``), so
+    what the rule bought can be measured; where the final wins there is none to load."""
+    from rc_offline.errors import RcOfflineError
+    from rc_offline.transfer.rundir import load_policy
+    from rc_offline.transfer.selection import PolicySelection
+
+    data, learner = reacher_learner
+    start = load_file(str(learner / "model.safetensors"))
+    config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                            init=str(learner), select_steps=20, **TINY_TRANSFER)
+    choose = PolicySelection.choose_start
+    runs = {}
+    for case, start_return in (("initial", float("inf")), ("final", float("-inf"))):
+        def the_start_returns(self, returns, start_return=start_return):
+            choose(self, returns)
+            self.initial_return = start_return  # as if the start had returned that
+            return self.start
+
+        monkeypatch.setattr(PolicySelection, "choose_start", the_start_returns)
+        runs[case], summary = run_transfer(config, 0, tmp_path / case, progress=False,
+                                           video=False)
+        assert summary["selection"]["chosen"] == case
+    head = "actor.head.weight"
+    assert torch.equal(load_policy(runs["initial"]).state_dict()[head], start[head])
+    learned = load_policy(runs["initial"], discarded=True).state_dict()[head]
+    assert not torch.equal(learned, start[head])
+    # the same run to its last update, whichever actor it then kept
+    assert torch.equal(learned, load_policy(runs["final"]).state_dict()[head])
+    with pytest.raises(RcOfflineError, match="no discarded policy"):
+        load_policy(runs["final"], discarded=True)

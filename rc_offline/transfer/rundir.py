@@ -27,6 +27,7 @@ from safetensors.torch import load_file, save_file
 from rc_offline.agents.sac import SAC, SACConfig
 from rc_offline.errors import RcOfflineError, WriteError, fix_for, write_errno, writing
 from rc_offline.locks import lock_pid, pid_alive
+from rc_offline.transfer.selection import DISCARDED
 
 PARTIAL = ".partial"
 CHECKPOINT = "checkpoint.safetensors"
@@ -239,15 +240,24 @@ def load_checkpoint_meta(run: Path) -> dict:
     return _read_checkpoint(Path(run), tensors=False)[1]
 
 
-def load_policy(run: Path, device: str = "cpu") -> SAC:
+def load_policy(run: Path, device: str = "cpu", discarded: bool = False) -> SAC:
     """The trained policy of a run directory (safetensors only): what the commands that take
-    ``run:PATH`` hand the world layer as its ``RunLoader``."""
+    ``run:PATH`` hand the world layer as its ``RunLoader``. ``discarded``: the learned final
+    actor the do-no-harm rule turned down for the start (refused where it kept the final)."""
     tensors, meta = load_checkpoint(Path(run))
     hp = meta.get("agent") or {}
     config = SACConfig(**{k: tuple(v) if k == "hidden_sizes" else v
                           for k, v in hp.get("config", {}).items()})
     agent = SAC(hp["obs_dim"], hp["act_dim"], config, device=device)
-    agent.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("agent.")})
+    state = {k[6:]: v for k, v in tensors.items() if k.startswith("agent.")}
+    if discarded:
+        turned_down = {k[len(DISCARDED):]: v for k, v in tensors.items()
+                       if k.startswith(DISCARDED)}
+        if not turned_down:
+            raise RcOfflineError(f"{run}: no discarded policy (the run ended with its final "
+                                 "actor, or chose before discarded actors were kept)")
+        state.update(turned_down)
+    agent.load_state_dict(state)
     return agent
 
 

@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 SELECTION_STREAM = 3  # the initial-state seeds' stream, apart from TargetWorld's own (2)
+DISCARDED = "discarded."  # checkpoint prefix of the final actor the rule turned down
 
 
 class PolicySelection:

@@ -35,7 +35,7 @@ from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.loop import Run, RunContext, open_run
 from rc_offline.transfer.rundir import RunDirectory
 from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
-from rc_offline.transfer.selection import PolicySelection
+from rc_offline.transfer.selection import DISCARDED, PolicySelection
 from rc_offline.transfer.sources import SourceData, load_sources
 
 # The reacher's feature sets; a world whose observation holds no goal and no base angle
@@ -293,6 +293,7 @@ class TransferRun(Run):
         self.init_state = self._start_from_init()
         self.selection = (PolicySelection(config.select_steps, self.layout.episode_steps, seed)
                           if config.select_steps else None)
+        self.discarded_actor: dict[str, torch.Tensor] | None = None  # turned down at the end
         self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
                             if self.comp.dynamics and config.compensation in ("classifier", "both")
                             else None)
@@ -581,6 +582,9 @@ class TransferRun(Run):
         self.selection.final_return = self._run_candidate()
         if self.selection.chosen == "initial":
             state = self.agent.state_dict()
+            # the learned actor the rule turned down stays in the checkpoint, so what the
+            # rule bought can be measured (rundir.load_policy(run, discarded=True))
+            self.discarded_actor = {k: v for k, v in state.items() if k.startswith("actor.")}
             state.update({k: v for k, v in self.init_state.items() if k.startswith("actor.")})
             self.agent.load_state_dict(state)
 
@@ -802,6 +806,8 @@ class TransferRun(Run):
         if self.online is not None:
             out.update(self.source.online_tensors())
         out["explore.target"] = self.explorer.state_tensor()
+        if self.discarded_actor is not None:
+            out.update({f"{DISCARDED}{k}": v for k, v in self.discarded_actor.items()})
         return out
 
     def checkpoint_meta(self) -> dict:
@@ -834,6 +840,8 @@ class TransferRun(Run):
             if self.selection.start:  # the final policy's rival is the start chosen then
                 self.init_state = load_learner_state(self._start_info())
         self.explorer.load_state_tensor(tensors["explore.target"])
+        self.discarded_actor = {k[len(DISCARDED):]: v for k, v in tensors.items()
+                                if k.startswith(DISCARDED)} or None
 
     # -- the end of a run ---------------------------------------------------------------------
     def final_summary(self, latest: dict) -> dict:
