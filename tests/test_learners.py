@@ -202,7 +202,8 @@ def test_the_final_policy_is_the_better_candidate_of_start_and_end(tmp_path, rea
         run.step()  # the start's candidate episodes run before its first update
         assert run.selection.steps_used == 20 and run.target_buffer.size >= 20
         first_states = run.target_buffer.obs[:20:20 // run.selection.episodes].clone()
-        run.selection.initial_return = start_return  # as if the start had returned that
+        # as if the start had returned that on each of its episodes
+        run.selection.initial_returns = [start_return] * len(run.selection.initial_returns)
         while run.updates < config.updates:
             run.step()
         assert run.selection.steps_used == 40 and run.target.used == config.budget
@@ -232,7 +233,7 @@ def test_the_run_starts_from_the_starting_candidate_that_returned_most(tmp_path,
     run = TransferRun(config, 0, RunDirectory.create(tmp_path / "chosen"), progress=False)
     returns = iter([1.0, 2.0])  # the second candidate returns more
     real = run._run_candidate
-    run._run_candidate = lambda: (real(), next(returns))[1]
+    run._run_candidate = lambda: (real(), [next(returns)])[1]
     run._choose_start()
     assert run.selection.start_returns == [1.0, 2.0] and run.selection.start == 1
     assert run.selection.initial_return == 2.0 and run.selection.steps_used == 40
@@ -267,7 +268,7 @@ def test_a_run_with_start_candidates_resumes_to_the_uninterrupted_run(tmp_path, 
         """Start from the candidate and keep it at the end, whatever they return: the resumed
         run must know which start the final policy lost to."""
         choose(self, returns)
-        self.start, self.initial_return = 1, float("inf")
+        self.start, self.initial_returns = 1, [float("inf")]
         return 1
 
     monkeypatch.setattr(PolicySelection, "choose_start", choose_the_candidate)
@@ -383,7 +384,7 @@ def test_the_actor_the_rule_turned_down_stays_in_the_run(tmp_path, reacher_learn
     for case, start_return in (("initial", float("inf")), ("final", float("-inf"))):
         def the_start_returns(self, returns, start_return=start_return):
             choose(self, returns)
-            self.initial_return = start_return  # as if the start had returned that
+            self.initial_returns = [start_return]  # as if the start had returned that
             return self.start
 
         monkeypatch.setattr(PolicySelection, "choose_start", the_start_returns)
@@ -398,3 +399,33 @@ def test_the_actor_the_rule_turned_down_stays_in_the_run(tmp_path, reacher_learn
     assert torch.equal(learned, load_policy(runs["final"]).state_dict()[head])
     with pytest.raises(RcOfflineError, match="no discarded policy"):
         load_policy(runs["final"], discarded=True)
+
+
+def test_a_robot_that_falls_early_runs_more_selection_episodes():
+    """The selection spends its steps: episodes follow each other from the fixed initial
+    states until ``steps`` are used, an episode cut by the limit is not counted, and two
+    candidates are compared over the episodes both completed."""
+    import numpy as np
+
+    from rc_offline.cards import load_robot, load_task
+    from rc_offline.transfer.budget import TargetWorld
+    from rc_offline.transfer.selection import PolicySelection
+
+    world = TargetWorld(load_robot("hopper-gravity-0.5"), load_task("hopper-forward"),
+                        target_budget=1000, seed=0)
+    selection = PolicySelection(300, 1000, seed=0)
+    rows = []
+    returns = selection.run(lambda obs: np.ones(3, dtype=np.float32), world,
+                            lambda *row: rows.append(row))
+    assert selection.steps_used == len(rows) == 300 == world.used
+    ends = [i for i, row in enumerate(rows) if row[4]]  # terminations: the hopper fell
+    assert len(returns) == len(ends) >= 2  # not the one 300-step episode it was given
+    assert abs(returns[0] - sum(row[2] for row in rows[:ends[0] + 1])) < 1e-6
+    assert rows[-1][5] and not rows[-1][4]  # the cut episode bootstraps and is not counted
+    selection.choose_start([returns])
+    # over the one episode both completed the two tie, and a tie keeps the final policy
+    assert selection.choose_final(returns[:1]) == "final"
+    worse = returns[:1] + [r - 1.0 for r in returns[1:]]
+    assert selection.choose_final(worse) == "initial"
+    assert selection.final_return == pytest.approx(
+        selection.initial_return - (len(returns) - 1) / len(returns))

@@ -5,10 +5,11 @@ Fine-tuning can lose what the start knew (critics that meet target data, a few t
 updates of an actor that chases their errors). So the starting policy stays a candidate, as
 in policy-set methods (PEX): before the first update it runs ``select_steps`` target steps
 deterministically, in episodes of at most ``select_steps`` steps (at most the world's time
-limit) from fixed initial states; after the last update the final policy runs the same
+limit) from fixed initial states, one after another until the steps are spent (a robot that
+falls early runs more episodes); after the last update the final policy runs the same
 episodes from the same initial states (common random numbers: the two returns differ by the
 policies, not by the draws). The run keeps the final actor unless the starting one returned
-more. With more starting candidates (``start_candidates``: other learners, e.g. one that
+more over the episodes both completed. With more starting candidates (``start_candidates``: other learners, e.g. one that
 clones the data beside one that leans on its critic) each runs the same episodes before the
 first update and the run starts from the one that returned most; that start is the
 final policy's rival. Every such step is a budgeted target step and enters the target buffer like any other
@@ -26,19 +27,23 @@ DISCARDED = "discarded."  # checkpoint prefix of the final actor the rule turned
 
 
 class PolicySelection:
-    """The two candidates' episodes in the target world and the choice between them."""
+    """The candidates' episodes in the target world and the choice between them."""
 
     def __init__(self, steps: int, episode_steps: int, seed: int):
         self.steps = int(steps)
         self.horizon = min(self.steps, int(episode_steps))
-        self.episodes = max(1, self.steps // self.horizon)
-        self._seeds = [int(np.random.SeedSequence([seed, SELECTION_STREAM, i]).generate_state(1)[0])
-                       for i in range(self.episodes)]
-        self.initial_return: float | None = None
-        self.final_return: float | None = None
-        self.start_returns: list[float] = []  # each starting candidate's, in order
+        self.episodes = max(1, self.steps // self.horizon)  # where no episode ends early
+        self._seed = int(seed)
+        self.initial_returns: list[float] = []  # the start's episodes, in order
+        self.final_returns: list[float] = []  # the final policy's, from the same states
+        self.initial_return: float | None = None  # each side's mean over the episodes
+        self.final_return: float | None = None  # both completed
+        self.start_returns: list[float] = []  # each starting candidate's mean, in order
         self.start = 0  # the candidate the run started from
-        self.steps_used = 0  # by both candidates so far (the rest of the budget is learning's)
+        self.steps_used = 0  # by the candidates so far (the rest of the budget is learning's)
+
+    def _episode_seed(self, i: int) -> int:
+        return int(np.random.SeedSequence([self._seed, SELECTION_STREAM, i]).generate_state(1)[0])
 
     @property
     def chosen(self) -> str | None:
@@ -47,47 +52,77 @@ class PolicySelection:
             return None
         return "initial" if self.initial_return > self.final_return else "final"
 
-    def run(self, act: Callable[[np.ndarray], np.ndarray], target, add) -> float:
-        """Mean return of ``act`` (deterministic) over the candidate episodes, each step
-        taken in ``target`` (a :class:`~.budget.TargetWorld`) and handed to ``add(obs, action,
-        reward, next_obs, done, truncated, signals)``."""
-        returns = []
-        for seed in self._seeds:
-            target.start_episode(seed)
-            total = 0.0
+    def run(self, act: Callable[[np.ndarray], np.ndarray], target, add) -> list[float]:
+        """The returns of ``act`` (deterministic) over the candidate episodes, each step taken
+        in ``target`` (a :class:`~.budget.TargetWorld`) and handed to ``add(obs, action,
+        reward, next_obs, done, truncated, signals)``. Episodes of at most ``horizon`` steps
+        follow each other from the fixed initial states until ``steps`` are spent: a robot
+        that falls early runs more of them (the budget it was given is used, and the
+        comparison rests on more episodes). An episode the step limit cuts short is not
+        counted."""
+        returns, used, i = [], 0, 0
+        while used < self.steps:
+            target.start_episode(self._episode_seed(i))
+            total, completed = 0.0, False
             for t in range(self.horizon):
                 obs = target.obs
                 action = act(obs)
                 obs, next_obs, reward, done, truncated = target.step(action)
-                cut = truncated or t == self.horizon - 1  # a cut is a truncation: bootstrap
-                add(obs, action, reward, next_obs, done, cut, target.signals)
-                self.steps_used += 1
+                used += 1
                 total += float(reward)
-                if done or truncated:
+                completed = done or truncated or t == self.horizon - 1
+                cut = truncated or t == self.horizon - 1 or used == self.steps
+                add(obs, action, reward, next_obs, done, cut, target.signals)  # cut: bootstrap
+                if completed or used == self.steps:
                     break
             target.end_episode()
-            returns.append(total)
-        return float(np.mean(returns))
+            if completed:
+                returns.append(total)
+            i += 1
+        self.steps_used += used
+        return returns
 
-    def choose_start(self, returns: list[float]) -> int:
-        """The starting candidate that returned most (the first on a tie): the start."""
-        self.start_returns = [float(r) for r in returns]
+    @staticmethod
+    def compared(a: list[float], b: list[float]) -> tuple[float, float]:
+        """The two means over the episodes both completed (common random numbers: the same
+        initial states, in order)."""
+        k = min(len(a), len(b))
+        return float(np.mean(a[:k])), float(np.mean(b[:k]))
+
+    def choose_start(self, returns: list[list[float]]) -> int:
+        """The starting candidate that returned most over the episodes every candidate
+        completed (the first on a tie): the start."""
+        k = min(len(r) for r in returns)
+        self.start_returns = [float(np.mean(r[:k])) for r in returns]
         self.start = int(np.argmax(self.start_returns))
+        self.initial_returns = [float(r) for r in returns[self.start]]
         self.initial_return = self.start_returns[self.start]
         return self.start
 
+    def choose_final(self, returns: list[float]) -> str:
+        """The final policy's episodes against the start's: 'initial' or 'final'."""
+        self.final_returns = [float(r) for r in returns]
+        self.initial_return, self.final_return = self.compared(self.initial_returns,
+                                                               self.final_returns)
+        return self.chosen
+
     def state(self) -> dict:
         return {"initial_return": self.initial_return, "final_return": self.final_return,
+                "initial_returns": self.initial_returns, "final_returns": self.final_returns,
                 "steps_used": self.steps_used, "start_returns": self.start_returns,
                 "start": self.start}
 
     def restore(self, state: dict) -> None:
         self.initial_return = state["initial_return"]
         self.final_return = state["final_return"]
+        self.initial_returns = list(state.get("initial_returns", []))
+        self.final_returns = list(state.get("final_returns", []))
         self.steps_used = int(state["steps_used"])
         self.start_returns = list(state.get("start_returns", []))
         self.start = int(state.get("start", 0))
 
     def summary(self) -> dict:
         return {"steps": self.steps, "episodes": self.episodes, "horizon": self.horizon,
-                **self.state(), "chosen": self.chosen}
+                **self.state(), "compared_episodes": min(len(self.initial_returns),
+                                                         len(self.final_returns)),
+                "chosen": self.chosen}

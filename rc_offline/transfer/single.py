@@ -556,8 +556,8 @@ class TransferRun(Run):
                                 - (2 + len(self.start_candidates)) * self.selection.steps,
                                 spent_elsewhere=self.selection.steps_used)
 
-    def _run_candidate(self) -> float:
-        """The current policy's return over the selection episodes (:mod:`.selection`)."""
+    def _run_candidate(self) -> list[float]:
+        """The current policy's returns on the selection episodes (:mod:`.selection`)."""
         return self.selection.run(lambda obs: self.agent.act(obs, deterministic=True),
                                   self.target, self._add_target_step)
 
@@ -579,8 +579,7 @@ class TransferRun(Run):
     def _select_final(self) -> None:
         """After the last update: the final policy's episodes, and the starting actor back
         if it returned more (do no harm)."""
-        self.selection.final_return = self._run_candidate()
-        if self.selection.chosen == "initial":
+        if self.selection.choose_final(self._run_candidate()) == "initial":
             state = self.agent.state_dict()
             # the learned actor the rule turned down stays in the checkpoint, so what the
             # rule bought can be measured (rundir.load_policy(run, discarded=True))
