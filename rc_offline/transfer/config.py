@@ -69,9 +69,11 @@ class TransferConfig:
                      "empty: learn the source from scratch", "")
     select_steps: int = spec("do no harm: target steps (of the budget) each candidate policy "
                              "runs, deterministically from the same initial states, in "
-                             "episodes of at most this many steps: the starting policy before "
+                             "episodes of at most this many steps one after another until "
+                             "they are spent: the starting policy before "
                              "the first update, the final one after the last; the run ends "
-                             "with the better of the two (0 = off). Needs --init", 0, min=0)
+                             "with the better of the two over the episodes both completed "
+                             "(0 = off). Needs --init", 0, min=0)
     start_candidates: list[str] = spec("more pretrained learners (same network shape) whose "
                                        "policies are starting candidates too: before the "
                                        "first update each runs the select_steps episodes "
