@@ -24,16 +24,22 @@ config:
   init: pretrained       # every transfer starts from the learner pretrained once on its source dataset (learners/<dataset>)
   bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
 pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
+start_learners:          # a second start per source dataset, made once (learners/<dataset>-policy)
+  policy: {from_run: runs/sources/hopper-v5-utd0.5}  # the SAC policy at the end of the training whose steps are the data
 seeds: 3
 variants:
   low_r_algo: {budget: low_r, select_steps: 250}  # Delta r_dyn (classifiers)
+  low_r_algo_policy: {budget: low_r, select_steps: 250, init: policy}  # Delta r_dyn from the policy at the end of the data's training
   low_r_scratch: {budget: low_r, init: "", bc_weight: 2.5}  # Delta r_dyn learning the source from scratch in the run's own updates (no pretrained start, no selection)
   low_r_no_dyn: {budget: low_r, dynamics_compensation: false, select_steps: 250}  # ablation: no dynamics compensation
+  low_r_no_dyn_policy: {budget: low_r, dynamics_compensation: false, select_steps: 250, init: policy}  # no dynamics compensation from the policy at the end of the data's training
   low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
   low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
   low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
   high_r_algo: {budget: high_r, select_steps: 2000}  # Delta r_dyn (classifiers)
+  high_r_algo_policy: {budget: high_r, select_steps: 2000, init: policy}  # Delta r_dyn from the policy at the end of the data's training
   high_r_no_dyn: {budget: high_r, dynamics_compensation: false, select_steps: 2000}  # ablation: no dynamics compensation
+  high_r_no_dyn_policy: {budget: high_r, dynamics_compensation: false, select_steps: 2000, init: policy}  # no dynamics compensation from the policy at the end of the data's training
   high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
   high_r_both: {budget: high_r, compensation: both, select_steps: 2000}  # Delta r_dyn and the model's rollouts
   high_r_online: {budget: high_r, source_online: true, select_steps: 2000}  # DARC's setting: the source simulator stepped too
