@@ -332,8 +332,8 @@ def plot_rows(rows: list[dict], out_png: Path) -> Path:
         handles, labels = ax.get_legend_handles_labels()
         legend.update(zip(labels, handles, strict=True))
     fig.legend(list(legend.values()), list(legend), loc="lower center",
-               ncol=max(1, min(len(legend), 6)), fontsize=8)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+               ncol=max(1, min(len(legend), 4)), fontsize=8)
+    fig.tight_layout(rect=(0, 0.04 + 0.03 * math.ceil(len(legend) / 4), 1, 1))
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

@@ -113,6 +113,22 @@ def interrupted_after(monkeypatch, updates: int):
         monkeypatch.setattr(RunLoop, "after_update", original)
 
 
+def interrupted_and_whole(config, tmp_path: Path, monkeypatch, updates: int = 20):
+    """A transfer run whole and one interrupted after ``updates`` then resumed: both
+    summaries and both final checkpoints' tensors (resumed first)."""
+    from safetensors.torch import load_file
+
+    from rc_offline.transfer.loop import resume_transfer, run_transfer
+
+    _, whole = run_transfer(config, 0, tmp_path / "whole", progress=False, video=False)
+    with interrupted_after(monkeypatch, updates), pytest.raises(KeyboardInterrupt):
+        run_transfer(config, 0, tmp_path / "again", progress=False, video=False)
+    _, again = resume_transfer(tmp_path / "again.partial", progress=False, video=False)
+    ours, theirs = (load_file(str(tmp_path / d / "checkpoint.safetensors"))
+                    for d in ("again", "whole"))
+    return again, whole, ours, theirs
+
+
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory) -> Path:
     """A 6-episode arm1/euclid dataset shared by read-only tests (do not modify it)."""

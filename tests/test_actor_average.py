@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import interrupted_after
+from conftest import interrupted_and_whole
 from safetensors.torch import load_file
 from test_sac import random_batch
 
 from rc_offline.agents.sac import SAC, SACConfig
 from rc_offline.transfer.config import TransferConfig
-from rc_offline.transfer.loop import resume_transfer, run_transfer
+from rc_offline.transfer.loop import run_transfer
 from rc_offline.transfer.pretrain import PretrainSpec, pretrain
 
 torch.set_num_threads(1)
@@ -110,12 +110,7 @@ def test_an_averaging_run_with_selection_resumes_to_the_uninterrupted_run(tmp_pa
     data, path = learner
     config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
                             init=str(path), actor_average=0.05, select_steps=10, **TINY)
-    _, whole = run_transfer(config, 0, tmp_path / "whole", progress=False, video=False)
-    with interrupted_after(monkeypatch, 20), pytest.raises(KeyboardInterrupt):
-        run_transfer(config, 0, tmp_path / "again", progress=False, video=False)
-    _, again = resume_transfer(tmp_path / "again.partial", progress=False, video=False)
+    again, whole, ours, theirs = interrupted_and_whole(config, tmp_path, monkeypatch)
     assert again["selection"] == whole["selection"]
     assert again["final_return"] == whole["final_return"]
-    ours, theirs = (load_file(str(tmp_path / d / "checkpoint.safetensors"))
-                    for d in ("again", "whole"))
     assert all(torch.equal(ours[k], theirs[k]) for k in theirs if k.startswith("agent.actor"))

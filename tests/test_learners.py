@@ -10,7 +10,7 @@ import json
 import pandas as pd
 import pytest
 import torch
-from conftest import interrupted_after
+from conftest import interrupted_after, interrupted_and_whole
 from safetensors.torch import load_file
 
 from rc_offline.learners.folder import (
@@ -253,8 +253,6 @@ def test_the_run_starts_from_the_starting_candidate_that_returned_most(tmp_path,
 
 def test_a_run_with_start_candidates_resumes_to_the_uninterrupted_run(tmp_path, reacher_learner,
                                                                       monkeypatch):
-    from rc_offline.transfer.loop import resume_transfer
-
     data, learner = reacher_learner
     other = pretrain(str(data), tmp_path / "other", TINY_PRETRAIN, seed=1, progress=False)
     config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
@@ -272,15 +270,10 @@ def test_a_run_with_start_candidates_resumes_to_the_uninterrupted_run(tmp_path, 
         return 1
 
     monkeypatch.setattr(PolicySelection, "choose_start", choose_the_candidate)
-    _, whole = run_transfer(config, 0, tmp_path / "whole", progress=False, video=False)
+    again, whole, ours, theirs = interrupted_and_whole(config, tmp_path, monkeypatch)
     assert whole["selection"]["start_learner"] == str(other)
-    with interrupted_after(monkeypatch, 20), pytest.raises(KeyboardInterrupt):
-        run_transfer(config, 0, tmp_path / "again", progress=False, video=False)
-    _, again = resume_transfer(tmp_path / "again.partial", progress=False, video=False)
     assert again["selection"] == whole["selection"]
     assert again["final_return"] == whole["final_return"]
-    ours, theirs = (load_file(str(tmp_path / d / "checkpoint.safetensors"))
-                    for d in ("again", "whole"))
     assert all(torch.equal(ours[k], theirs[k]) for k in theirs if k.startswith("agent.actor"))
     turned_down = [k for k in theirs if k.startswith("discarded.actor.")]
     assert turned_down and all(torch.equal(ours[k], theirs[k]) for k in turned_down)
