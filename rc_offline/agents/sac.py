@@ -616,8 +616,7 @@ class SAC:
         out["log_alpha"] = (self.log_alpha, one)
         if self._actor_average is not None:  # the actor's names and layout, W then b
             names = [n for n in out if n.startswith(("actor.trunk.", "actor.head."))]
-            for name, avg, i in zip(names, self._actor_average, range(len(names)),
-                                    strict=True):
+            for i, (name, avg) in enumerate(zip(names, self._actor_average, strict=True)):
                 out[f"actor_average.{name[6:]}"] = (linear_layout(avg, bias=i % 2 == 1), one)
         for name, opt in self._optimizers().items():
             index = two if name == "critic" else one

@@ -240,6 +240,11 @@ def load_checkpoint_meta(run: Path) -> dict:
     return _read_checkpoint(Path(run), tensors=False)[1]
 
 
+def unprefixed(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """The checkpoint tensors under ``prefix``, named without it."""
+    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+
+
 def load_policy(run: Path, device: str = "cpu", discarded: bool = False) -> SAC:
     """The trained policy of a run directory (safetensors only): what the commands that take
     ``run:PATH`` hand the world layer as its ``RunLoader``. ``discarded``: the learned final
@@ -249,10 +254,9 @@ def load_policy(run: Path, device: str = "cpu", discarded: bool = False) -> SAC:
     config = SACConfig(**{k: tuple(v) if k == "hidden_sizes" else v
                           for k, v in hp.get("config", {}).items()})
     agent = SAC(hp["obs_dim"], hp["act_dim"], config, device=device)
-    state = {k[6:]: v for k, v in tensors.items() if k.startswith("agent.")}
+    state = unprefixed(tensors, "agent.")
     if discarded:
-        turned_down = {k[len(DISCARDED):]: v for k, v in tensors.items()
-                       if k.startswith(DISCARDED)}
+        turned_down = unprefixed(tensors, DISCARDED)
         if not turned_down:
             raise RcOfflineError(f"{run}: no discarded policy (the run ended with its final "
                                  "actor, or chose before discarded actors were kept)")

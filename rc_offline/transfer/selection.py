@@ -26,6 +26,13 @@ SELECTION_STREAM = 3  # the initial-state seeds' stream, apart from TargetWorld'
 DISCARDED = "discarded."  # checkpoint prefix of the final actor the rule turned down
 
 
+def common_means(returns: list[list[float]]) -> list[float]:
+    """Each candidate's mean return over the episodes every candidate completed (common
+    random numbers: the same initial states, in order)."""
+    k = min(len(r) for r in returns)
+    return [float(np.mean(r[:k])) for r in returns]
+
+
 class PolicySelection:
     """The candidates' episodes in the target world and the choice between them."""
 
@@ -82,18 +89,10 @@ class PolicySelection:
         self.steps_used += used
         return returns
 
-    @staticmethod
-    def compared(a: list[float], b: list[float]) -> tuple[float, float]:
-        """The two means over the episodes both completed (common random numbers: the same
-        initial states, in order)."""
-        k = min(len(a), len(b))
-        return float(np.mean(a[:k])), float(np.mean(b[:k]))
-
     def choose_start(self, returns: list[list[float]]) -> int:
         """The starting candidate that returned most over the episodes every candidate
         completed (the first on a tie): the start."""
-        k = min(len(r) for r in returns)
-        self.start_returns = [float(np.mean(r[:k])) for r in returns]
+        self.start_returns = common_means(returns)
         self.start = int(np.argmax(self.start_returns))
         self.initial_returns = [float(r) for r in returns[self.start]]
         self.initial_return = self.start_returns[self.start]
@@ -102,8 +101,8 @@ class PolicySelection:
     def choose_final(self, returns: list[float]) -> str:
         """The final policy's episodes against the start's: 'initial' or 'final'."""
         self.final_returns = [float(r) for r in returns]
-        self.initial_return, self.final_return = self.compared(self.initial_returns,
-                                                               self.final_returns)
+        self.initial_return, self.final_return = common_means([self.initial_returns,
+                                                               self.final_returns])
         return self.chosen
 
     def state(self) -> dict:

@@ -33,7 +33,7 @@ from rc_offline.transfer.budget import TargetWorld
 from rc_offline.transfer.config import TransferConfig
 from rc_offline.transfer.exploration import ThetaController, pad_alpha_scale
 from rc_offline.transfer.loop import Run, RunContext, open_run
-from rc_offline.transfer.rundir import RunDirectory
+from rc_offline.transfer.rundir import RunDirectory, unprefixed
 from rc_offline.transfer.seeds import SeedMember, SeedSlot, StepRequests
 from rc_offline.transfer.selection import DISCARDED, PolicySelection
 from rc_offline.transfer.sources import SourceData, load_sources
@@ -839,8 +839,7 @@ class TransferRun(Run):
             if self.selection.start:  # the final policy's rival is the start chosen then
                 self.init_state = load_learner_state(self._start_info())
         self.explorer.load_state_tensor(tensors["explore.target"])
-        self.discarded_actor = {k[len(DISCARDED):]: v for k, v in tensors.items()
-                                if k.startswith(DISCARDED)} or None
+        self.discarded_actor = unprefixed(tensors, DISCARDED) or None
 
     # -- the end of a run ---------------------------------------------------------------------
     def final_summary(self, latest: dict) -> dict:
