@@ -219,6 +219,36 @@ def rule_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str]:
     return lines
 
 
+def margin_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str]:
+    """What the margin bought: in each run where the start returned more on the selection
+    episodes but not by the margin, the final actor kept against the start it would have
+    kept without one, on the 50 episodes."""
+    lines, gains = [], []
+    for recipe in recipes:
+        for variant, config in load_recipe(recipe).configs.items():
+            for run in seeds_of(runs, recipe, variant):
+                selection = json.loads((run / "summary.json").read_text()).get("selection")
+                if not selection or not selection.get("margin") or (
+                        selection["chosen"] != "final"
+                        or selection["initial_return"] <= selection["final_return"]):
+                    continue
+                start = selection.get("start_learner", config.init)
+                kept = evals.score(run, config.robot, config.task)
+                plain = evals.score(start, config.robot, config.task)
+                se = selection["difference_se"]
+                gains.append(kept - plain)
+                lines.append(f"- {recipe} {variant} {run.name}: the start led by "
+                             f"{selection['initial_return'] - selection['final_return']:.0f} "
+                             f"(standard error {'none' if se is None else f'{se:.0f}'}, "
+                             f"{selection['compared_episodes']} episodes); kept the final "
+                             f"{kept:.1f} for the start's {plain:.1f} ({kept - plain:+.1f})")
+    if gains:
+        lines.append(f"the margin's gain over the plain comparison: {np.mean(gains):+.1f} on "
+                     f"average over {len(gains)} runs (from {min(gains):+.1f} to "
+                     f"{max(gains):+.1f})")
+    return lines
+
+
 def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> dict:
     """Zero-shots and each variant's 50-episode final scores on the recipe's target."""
     loaded = load_recipe(recipe)
@@ -407,6 +437,9 @@ def main() -> None:
     if rule := rule_lines(evals, args.runs_dir, recipes):
         print("\nThe do-no-harm rule, where it kept the start:")
         print("\n".join(rule))
+    if margin := margin_lines(evals, args.runs_dir, recipes):
+        print("\nThe margin, where the start led but not by more than the episodes' spread:")
+        print("\n".join(margin))
     if args.figure:
         print(f"\nwrote {plot_rows(rows, args.figure)}")
     print("\n" + "\n".join(selection_and_compute(args.runs_dir, recipes, args.learners_dir,

@@ -23,6 +23,7 @@ config:
   actor_rows: source     # target steps and model rollouts train the critics only (docs/RESULTS.md 'The field's shifts')
   init: pretrained       # every transfer starts from the learner pretrained once on its source dataset (learners/<dataset>)
   bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
+  select_margin: 1.0     # do no harm: the start is kept only where it beats the final policy by more than one standard error of their paired selection episodes (docs/METHOD.md)
 pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
 start_learners:          # a second start per source dataset, made once (learners/<dataset>-policy)
   policy: {from_run: runs/sources/hopper-v5-utd0.5}  # the SAC policy at the end of the training whose steps are the data

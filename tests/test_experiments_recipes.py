@@ -93,6 +93,8 @@ def test_odrl_recipes_name_their_shift_source_and_variants(name):
     # than it; the baselines learn from scratch
     assert config.init == f"learners/{src.name}" and loaded.learners[config.init]
     assert config.select_steps == 250 and loaded.configs["high_r_algo"].select_steps == 2000
+    # the start is kept only where it wins by more than one standard error of the episodes
+    assert config.select_margin == loaded.configs["high_r_algo"].select_margin == 1.0
     assert not loaded.configs["low_r_scratch"].init and not loaded.configs["target"].init
     assert not loaded.configs["source"].init
     shift = ODRL_SHIFTS.get(kind.removesuffix("-replay"), "gravity-0.5")

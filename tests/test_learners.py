@@ -422,3 +422,65 @@ def test_a_robot_that_falls_early_runs_more_selection_episodes():
     assert selection.choose_final(worse) == "initial"
     assert selection.final_return == pytest.approx(
         selection.initial_return - (len(returns) - 1) / len(returns))
+
+
+def test_with_a_margin_the_start_must_win_by_more_than_the_episodes_spread():
+    """select_margin: the start is kept only where its mean beats the final one's by more
+    than that many standard errors of the paired differences; one common episode, which has
+    no spread, and margin 0 are the plain comparison of means."""
+    from rc_offline.transfer.selection import PolicySelection, difference_se, start_wins
+
+    start = [100.0, 200.0, 300.0, 400.0]
+    steady = [90.0, 189.0, 291.0, 390.0]  # 10 +- 1 below on every episode
+    noisy = [150.0, 120.0, 340.0, 350.0]  # 10 below on average, +-50 apart
+    assert difference_se(start, steady) == pytest.approx(0.4082, abs=1e-4)
+    assert difference_se(start, noisy) == pytest.approx(32.4, abs=0.1)
+    assert difference_se(start[:1], noisy[:1]) is None
+    assert start_wins(start, steady, 1.0) and start_wins(start, noisy, 0.0)
+    assert not start_wins(start, noisy, 1.0)
+    assert start_wins(start[:1], steady[:1], 1.0) and not start_wins(steady[:1], start[:1], 1.0)
+    assert start_wins([5.0, 6.0], [4.0, 5.0], 3.0)  # no spread: any win is beyond it
+    assert not start_wins(start, start, 0.0) and not start_wins(start, start, 1.0)  # a tie
+    for margin, chosen in ((0.0, "initial"), (1.0, "final")):
+        selection = PolicySelection(400, 100, seed=0, margin=margin)
+        selection.choose_start([start])
+        assert selection.choose_final(noisy) == chosen
+        summary = selection.summary()
+        assert summary["margin"] == margin and summary["difference_se"] == pytest.approx(32.4,
+                                                                                         abs=0.1)
+
+
+def test_a_runs_margin_decides_between_its_start_and_its_final_policy(
+        tmp_path, reacher_learner, monkeypatch):
+    """A run's select_margin reaches its selection, and the actor it ends with follows: a
+    start that led by 10 on average with a standard error of 40 is kept under margin 0 and
+    turned down under margin 1."""
+    from rc_offline.transfer.rundir import load_policy
+    from rc_offline.transfer.selection import PolicySelection
+
+    data, learner = reacher_learner
+    start = load_file(str(learner / "model.safetensors"))
+    choose_start, choose_final = PolicySelection.choose_start, PolicySelection.choose_final
+
+    def the_start_returned(self, returns):
+        choose_start(self, returns)
+        self.initial_returns = [50.0, -30.0]  # as if the start had returned these
+        return self.start
+
+    monkeypatch.setattr(PolicySelection, "choose_start", the_start_returned)
+    monkeypatch.setattr(PolicySelection, "choose_final",
+                        lambda self, returns: choose_final(self, [0.0, 0.0]))
+    kept_start = {}
+    for margin in (0.0, 1.0):
+        config = TransferConfig(source=[str(data)], robot="arm2", task="manhattan",
+                                init=str(learner), select_steps=20, select_margin=margin,
+                                **TINY_TRANSFER)
+        run, summary = run_transfer(config, 0, tmp_path / f"m{margin}", progress=False,
+                                    video=False)
+        assert summary["selection"]["margin"] == margin
+        assert summary["selection"]["difference_se"] == pytest.approx(40.0)
+        assert f"select_margin: {margin}" in (run / "config.yaml").read_text()
+        head = load_policy(run).state_dict()["actor.head.weight"]
+        kept_start[margin] = (summary["selection"]["chosen"], torch.equal(head,
+                                                                          start["actor.head.weight"]))
+    assert kept_start == {0.0: ("initial", True), 1.0: ("final", False)}

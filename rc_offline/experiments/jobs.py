@@ -98,7 +98,7 @@ HOW_NOT_WHAT = {"threads"}
 LEGACY_DEFAULTS = {"source_robot": ("arm1", ""), "source_task": ("euclid", ""),
                    "init": (None, ""), "select_steps": (None, 0),
                    "inverse_warmup": (None, 500), "inverse_max_disagreement": (None, 0.1),
-                   "actor_average": (None, 0.0)}
+                   "actor_average": (None, 0.0), "select_margin": (None, 0.0)}
 
 
 def _same_setting(key: str, stored, wanted) -> bool:

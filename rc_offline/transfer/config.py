@@ -74,6 +74,12 @@ class TransferConfig:
                              "the first update, the final one after the last; the run ends "
                              "with the better of the two over the episodes both completed "
                              "(0 = off). Needs --init", 0, min=0)
+    select_margin: float = spec("do no harm: the starting policy is kept only where its mean "
+                                "over the common selection episodes beats the final one's "
+                                "by more than this many standard errors of their paired "
+                                "differences (0 = by anything, as where the candidates "
+                                "have one episode in common: it has no spread)", 0.0,
+                                min=0.0)
     start_candidates: list[str] = spec("more pretrained learners (same network shape) whose "
                                        "policies are starting candidates too: before the "
                                        "first update each runs the select_steps episodes "
@@ -287,7 +293,7 @@ FLAG_GROUPS: dict[str, tuple[str, ...]] = {
     "data and source": ("source", "source_robot", "source_task", "source_rewards",
                         "source_online", "source_envs", "source_steps_per_update"),
     "target budget": ("robot", "task", "budget", "target_fraction", "start_updates",
-                      "select_steps", "start_candidates", "explore_theta"),
+                      "select_steps", "select_margin", "start_candidates", "explore_theta"),
     "compensation": ("dynamics_compensation", "task_compensation", "compensation",
                      "w_dynamics", "w_task", "dynamics_temperature", "goal_relabel",
                      "relabel_mode", "relabel_fraction", "target_reward_model",

@@ -9,11 +9,16 @@ limit) from fixed initial states, one after another until the steps are spent (a
 falls early runs more episodes); after the last update the final policy runs the same
 episodes from the same initial states (common random numbers: the two returns differ by the
 policies, not by the draws). The run keeps the final actor unless the starting one returned
-more over the episodes both completed. With more starting candidates (``start_candidates``: other learners, e.g. one that
-clones the data beside one that leans on its critic) each runs the same episodes before the
-first update and the run starts from the one that returned most; that start is the
-final policy's rival. Every such step is a budgeted target step and enters the target buffer like any other
-(the first ones are on-policy data of the start, which the critics learn from first).
+more over the episodes both completed, by more than ``margin`` standard errors of the paired
+differences where a margin is given: the final policy is what the budget paid for, so the
+start must show it is better, not only draw a luckier episode. A single common episode has
+no spread to measure; there the plain comparison decides (do no harm: the start it knows is
+kept where it returned more). With more starting candidates (``start_candidates``: other
+learners, e.g. one that clones the data beside one that leans on its critic) each runs the
+same episodes before the first update and the run starts from the one that returned most;
+that start is the final policy's rival. Every such step is a budgeted target step and enters
+the target buffer like any other (the first ones are on-policy data of the start, which the
+critics learn from first).
 """
 
 from __future__ import annotations
@@ -33,11 +38,33 @@ def common_means(returns: list[list[float]]) -> list[float]:
     return [float(np.mean(r[:k])) for r in returns]
 
 
+def start_wins(initial: list[float], final: list[float], margin: float) -> bool:
+    """Whether the start beat the final policy over the episodes both completed: by anything
+    (``margin`` 0, or a single common episode, which has no spread), or by more than
+    ``margin`` standard errors of the paired differences."""
+    initial_mean, final_mean = common_means([initial, final])
+    se = difference_se(initial, final)
+    if margin <= 0 or se is None:
+        return initial_mean > final_mean
+    return initial_mean - final_mean > margin * se
+
+
+def difference_se(initial: list[float], final: list[float]) -> float | None:
+    """The standard error of the mean paired difference over the common episodes (None for
+    fewer than two)."""
+    k = min(len(initial), len(final))
+    if k < 2:
+        return None
+    d = np.asarray(initial[:k], dtype=np.float64) - np.asarray(final[:k], dtype=np.float64)
+    return float(d.std(ddof=1) / np.sqrt(k))
+
+
 class PolicySelection:
     """The candidates' episodes in the target world and the choice between them."""
 
-    def __init__(self, steps: int, episode_steps: int, seed: int):
+    def __init__(self, steps: int, episode_steps: int, seed: int, margin: float = 0.0):
         self.steps = int(steps)
+        self.margin = float(margin)  # standard errors the start must win by (0: anything)
         self.horizon = min(self.steps, int(episode_steps))
         self.episodes = max(1, self.steps // self.horizon)  # where no episode ends early
         self._seed = int(seed)
@@ -57,7 +84,10 @@ class PolicySelection:
         """'initial' or 'final' once both have run (a tie keeps the final policy)."""
         if self.initial_return is None or self.final_return is None:
             return None
-        return "initial" if self.initial_return > self.final_return else "final"
+        if self.margin <= 0:  # also a state restored from before the episodes were kept
+            return "initial" if self.initial_return > self.final_return else "final"
+        return ("initial" if start_wins(self.initial_returns, self.final_returns, self.margin)
+                else "final")
 
     def run(self, act: Callable[[np.ndarray], np.ndarray], target, add) -> list[float]:
         """The returns of ``act`` (deterministic) over the candidate episodes, each step taken
@@ -124,4 +154,6 @@ class PolicySelection:
         return {"steps": self.steps, "episodes": self.episodes, "horizon": self.horizon,
                 **self.state(), "compared_episodes": min(len(self.initial_returns),
                                                          len(self.final_returns)),
+                "margin": self.margin,
+                "difference_se": difference_se(self.initial_returns, self.final_returns),
                 "chosen": self.chosen}

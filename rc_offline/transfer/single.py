@@ -291,7 +291,8 @@ class TransferRun(Run):
             self.ctx, self.source, self.task if self.comp.task and self.relabels else None)
         self.agent = new_learner(self.ctx, self.layout, self.sac_config(), self.observation_stats)
         self.init_state = self._start_from_init()
-        self.selection = (PolicySelection(config.select_steps, self.layout.episode_steps, seed)
+        self.selection = (PolicySelection(config.select_steps, self.layout.episode_steps, seed,
+                                          config.select_margin)
                           if config.select_steps else None)
         self.discarded_actor: dict[str, torch.Tensor] | None = None  # turned down at the end
         self.classifiers = (make_classifiers(self.ctx, self.layout, self.source)
