@@ -34,6 +34,8 @@ variants:
   low_r_scratch: {budget: low_r, init: "", bc_weight: 2.5}  # Delta r_dyn learning the source from scratch in the run's own updates (no pretrained start, no selection)
   low_r_no_dyn: {budget: low_r, dynamics_compensation: false, select_steps: 250}  # ablation: no dynamics compensation
   low_r_no_dyn_policy: {budget: low_r, dynamics_compensation: false, select_steps: 250, init: policy}  # no dynamics compensation from the policy at the end of the data's training
+  low_r_no_dyn_policy_bc0: {budget: low_r, dynamics_compensation: false, select_steps: 250, init: policy, bc_weight: 0.0}  # the same without BC towards the data's actions: is it the BC that makes the actor fall?
+  low_r_no_dyn_policy_rowsall: {budget: low_r, dynamics_compensation: false, select_steps: 250, init: policy, actor_rows: all}  # the same with target rows training the actor too
   low_r_model: {budget: low_r, compensation: model, select_steps: 250}  # a target dynamics model's rollouts instead of Delta r_dyn
   low_r_both: {budget: low_r, compensation: both, select_steps: 250}  # Delta r_dyn and the model's rollouts
   low_r_online: {budget: low_r, source_online: true, select_steps: 250}  # DARC's setting: the source simulator stepped too
