@@ -196,27 +196,40 @@ def selection_and_compute(runs: Path, recipes: list[str], learners: Path,
             f"learners read above: {pretrain_s / 3600:.2f} core-hours"]
 
 
+def selected_runs(runs: Path, recipes: list[str]):
+    """Each finished run of the recipes that chose between its start and its final policy:
+    (recipe, variant, config, run directory, its summary's ``selection``)."""
+    for recipe in recipes:
+        for variant, config in load_recipe(recipe).configs.items():
+            for run in seeds_of(runs, recipe, variant):
+                selection = json.loads((run / "summary.json").read_text()).get("selection")
+                if selection:
+                    yield recipe, variant, config, run, selection
+
+
+def average_line(what: str, values: list[float]) -> list[str]:
+    """One line: the mean of ``values`` and their range (none where there are none)."""
+    if not values:
+        return []
+    return [f"{what}: {np.mean(values):+.1f} on average over {len(values)} runs (from "
+            f"{min(values):+.1f} to {max(values):+.1f})"]
+
+
 def rule_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str]:
     """What the do-no-harm rule bought: in each run where it kept the start, the learned
     actor it turned down against the start it kept, on the 50 episodes."""
     lines, costs = [], []
-    for recipe in recipes:
-        for variant, config in load_recipe(recipe).configs.items():
-            for run in seeds_of(runs, recipe, variant):
-                if _chosen(run) != "initial":
-                    continue
-                learned = evals.score(run, config.robot, config.task, discarded=True)
-                if learned is None:  # run before discarded actors were kept
-                    continue
-                kept = evals.score(run, config.robot, config.task)
-                costs.append(kept - learned)
-                lines.append(f"- {recipe} {variant} {run.name}: kept the start {kept:.1f}, "
-                             f"turned down {learned:.1f} ({kept - learned:+.1f})")
-    if costs:
-        lines.append(f"the rule's gain over the actors it turned down: {np.mean(costs):+.1f} "
-                     f"on average over {len(costs)} runs (from {min(costs):+.1f} to "
-                     f"{max(costs):+.1f})")
-    return lines
+    for recipe, variant, config, run, selection in selected_runs(runs, recipes):
+        if selection["chosen"] != "initial":
+            continue
+        learned = evals.score(run, config.robot, config.task, discarded=True)
+        if learned is None:  # run before discarded actors were kept
+            continue
+        kept = evals.score(run, config.robot, config.task)
+        costs.append(kept - learned)
+        lines.append(f"- {recipe} {variant} {run.name}: kept the start {kept:.1f}, "
+                     f"turned down {learned:.1f} ({kept - learned:+.1f})")
+    return lines + average_line("the rule's gain over the actors it turned down", costs)
 
 
 def margin_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str]:
@@ -224,29 +237,20 @@ def margin_lines(evals: Evaluations, runs: Path, recipes: list[str]) -> list[str
     episodes but not by the margin, the final actor kept against the start it would have
     kept without one, on the 50 episodes."""
     lines, gains = [], []
-    for recipe in recipes:
-        for variant, config in load_recipe(recipe).configs.items():
-            for run in seeds_of(runs, recipe, variant):
-                selection = json.loads((run / "summary.json").read_text()).get("selection")
-                if not selection or not selection.get("margin") or (
-                        selection["chosen"] != "final"
-                        or selection["initial_return"] <= selection["final_return"]):
-                    continue
-                start = selection.get("start_learner", config.init)
-                kept = evals.score(run, config.robot, config.task)
-                plain = evals.score(start, config.robot, config.task)
-                se = selection["difference_se"]
-                gains.append(kept - plain)
-                lines.append(f"- {recipe} {variant} {run.name}: the start led by "
-                             f"{selection['initial_return'] - selection['final_return']:.0f} "
-                             f"(standard error {'none' if se is None else f'{se:.0f}'}, "
-                             f"{selection['compared_episodes']} episodes); kept the final "
-                             f"{kept:.1f} for the start's {plain:.1f} ({kept - plain:+.1f})")
-    if gains:
-        lines.append(f"the margin's gain over the plain comparison: {np.mean(gains):+.1f} on "
-                     f"average over {len(gains)} runs (from {min(gains):+.1f} to "
-                     f"{max(gains):+.1f})")
-    return lines
+    for recipe, variant, config, run, selection in selected_runs(runs, recipes):
+        lead = selection["initial_return"] - selection["final_return"]
+        if not selection.get("margin") or selection["chosen"] != "final" or lead <= 0:
+            continue
+        start = selection.get("start_learner", config.init)
+        kept = evals.score(run, config.robot, config.task)
+        plain = evals.score(start, config.robot, config.task)
+        se = selection["difference_se"]
+        gains.append(kept - plain)
+        lines.append(f"- {recipe} {variant} {run.name}: the start led by {lead:.0f} "
+                     f"(standard error {'none' if se is None else f'{se:.0f}'}, "
+                     f"{selection['compared_episodes']} episodes); kept the final "
+                     f"{kept:.1f} for the start's {plain:.1f} ({kept - plain:+.1f})")
+    return lines + average_line("the margin's gain over the plain comparison", gains)
 
 
 def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> dict:

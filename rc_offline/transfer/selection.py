@@ -84,7 +84,7 @@ class PolicySelection:
         """'initial' or 'final' once both have run (a tie keeps the final policy)."""
         if self.initial_return is None or self.final_return is None:
             return None
-        if self.margin <= 0:  # also a state restored from before the episodes were kept
+        if not self.final_returns:  # a state restored from before the episodes were kept
             return "initial" if self.initial_return > self.final_return else "final"
         return ("initial" if start_wins(self.initial_returns, self.final_returns, self.margin)
                 else "final")
