@@ -23,6 +23,9 @@ process); ``--glibc-defaults`` leaves glibc's malloc as it is, for the compariso
 ``--bf16`` adds a third row: ours with ``SACConfig(bf16_matmul=True)`` (bfloat16 autocast of
 the network matmuls; not the fp32 like-for-like comparison).
 
+``--layer-norm`` gives our learners LayerNorm critics (``SACConfig(critic_layer_norm=True)``,
+``pretrain --critic-layer-norm``): its ratio to SB3 against the plain run's is LayerNorm's cost.
+
 ``--seeds 1 2 5 10`` adds the seed axis: a learner holding K seeds as stacked
 parameters, each seed sampling its own batch, timed in the same rounds. Its rows give the
 per-seed updates/s (K x the stacked updates/s), the ratio to SB3 in the same round and the
@@ -84,10 +87,12 @@ def make_sb3(data: dict[str, np.ndarray], device: str):
     return model
 
 
-def make_ours(data: dict[str, np.ndarray], device: str, bf16: bool = False, seeds: int = 1):
+def make_ours(data: dict[str, np.ndarray], device: str, bf16: bool = False, seeds: int = 1,
+              layer_norm: bool = False):
     generators = [torch.Generator(device=device).manual_seed(k) for k in range(seeds)]
-    agent = SAC(OBS_DIM, ACT_DIM, SACConfig(hidden_sizes=(256, 256), batch_size=BATCH,
-                                            bf16_matmul=bf16), device=device, seeds=seeds,
+    config = SACConfig(hidden_sizes=(256, 256), batch_size=BATCH, bf16_matmul=bf16,
+                       critic_layer_norm=layer_norm)
+    agent = SAC(OBS_DIM, ACT_DIM, config, device=device, seeds=seeds,
                 generators=generators if seeds > 1 else None)
     buf = {k: torch.as_tensor(v, device=device) for k, v in data.items()}
     return agent, buf
@@ -155,6 +160,8 @@ def main() -> None:
                         help="keep one other process busy on the CPU while measuring")
     parser.add_argument("--seeds", type=int, nargs="+", default=[],
                         help="also time K stacked seeds (the seed axis), e.g. 1 2 5 10")
+    parser.add_argument("--layer-norm", action="store_true",
+                        help="our learners with LayerNorm critics")
     parser.add_argument("--glibc-defaults", action="store_true",
                         help="leave malloc untuned (rc-offline's learners keep freed memory)")
     args = parser.parse_args()
@@ -164,9 +171,11 @@ def main() -> None:
     torch.manual_seed(0)
     data = replay_data(np.random.default_rng(0))
     sb3 = make_sb3(data, args.device)
-    agent, buf = make_ours(data, args.device)
-    agent_bf16 = make_ours(data, args.device, bf16=True)[0] if args.bf16 else None
-    args.stacks = {k: make_ours(data, args.device, seeds=k)[0] for k in args.seeds}
+    norm = args.layer_norm
+    agent, buf = make_ours(data, args.device, layer_norm=norm)
+    agent_bf16 = make_ours(data, args.device, bf16=True, layer_norm=norm)[0] if args.bf16 else None
+    args.stacks = {k: make_ours(data, args.device, seeds=k, layer_norm=norm)[0]
+                   for k in args.seeds}
     sb3.train(gradient_steps=20, batch_size=BATCH)  # warm-up (allocator, kernels)
     run_ours(agent, buf, 20)
     if agent_bf16 is not None:
@@ -223,6 +232,7 @@ def report(args, sb3_rates, ours_rates, bf16_rates, ratios, bf16_ratios, faults)
 
     cmd = "python benchmarks/bench_sac.py " + " ".join(sys.argv[1:])
     setting = ", glibc malloc defaults" if args.glibc_defaults else ", freed memory kept"
+    setting += ", our critics with LayerNorm" if args.layer_norm else ""
     print(f"\nSAC gradient updates/s ({args.device}, {args.threads} thread(s), batch {BATCH}, "
           f"256x256 actor and twin critics, fp32{', busy neighbour' if args.busy else ''}"
           f"{setting}; {args.rounds} alternating rounds of {args.steps} updates)\n")

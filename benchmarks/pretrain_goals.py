@@ -37,8 +37,8 @@ REAL_GAPS = {"odrl-halfcheetah-gravity", "odrl-halfcheetah-kinematic", "odrl-hal
              "odrl-hopper-gravity", "odrl-hopper-friction", "odrl-hopper-morph"}
 COMPENSATED = ("algo", "model", "both", "inverse")  # variants that compensate the dynamics gap
 # variant name endings: the pretrained learner, the data's own policy, each ending with the
-# averaged actor (actor_average)
-STARTS = ("", "_policy", "_avg", "_policy_avg")
+# averaged actor (actor_average), and the learner with LayerNorm critics
+STARTS = ("", "_policy", "_avg", "_policy_avg", "_ln")
 MEDIUM_RUNS = {"halfcheetah": "runs/sources/halfcheetah-v5-utd0.25",
                "hopper": "runs/sources/hopper-v5-utd0.5",
                "walker2d": "runs/sources/walker2d-v5-utd0.5"}
@@ -105,21 +105,23 @@ def shown(values: list[float]) -> str:
     return f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})"
 
 
-def robot_learners(learners: Path, robot: str) -> list[Path]:
+def robot_learners(learners: Path, robot: str, kind: str = "") -> list[Path]:
     """The learners of a robot's `medium` data: seed 0's ``<robot>-medium`` and the other
-    pretraining seeds' ``<robot>-medium-s<k>``."""
-    return sorted(p for p in [learners / f"{robot}-medium",
-                              *learners.glob(f"{robot}-medium-s[0-9]*")]
+    pretraining seeds' ``<robot>-medium-s<k>`` (with a ``kind``, ``<robot>-medium-<kind>``
+    and ``<robot>-medium-<kind>-s<k>``: learners pretrained with other settings)."""
+    stem = f"{robot}-medium" + (f"-{kind}" if kind else "")
+    return sorted(p for p in [learners / stem, *learners.glob(f"{stem}-s[0-9]*")]
                   if (p / "config.json").exists())
 
 
-def g1(evals: Evaluations, robots: list[str], learners: Path) -> list[str]:
-    lines = ["| robot | medium policy | pretrained learners (seeds) | difference | G1 |",
+def g1(evals: Evaluations, robots: list[str], learners: Path, kind: str = "") -> list[str]:
+    named = f" `{kind}`" if kind else ""
+    lines = [f"| robot | medium policy | pretrained learners{named} (seeds) | difference | G1 |",
              "|---|---:|---:|---:|---|"]
     for robot in robots:
         world = (f"{robot}-v5", f"{robot}-forward")
         medium = evals.score(MEDIUM_RUNS[robot], *world)
-        scores = [evals.score(p, *world) for p in robot_learners(learners, robot)]
+        scores = [evals.score(p, *world) for p in robot_learners(learners, robot, kind)]
         if medium is None or not scores:
             lines.append(f"| {robot} | {_f(medium)} | — | — | not measured |")
             continue
@@ -261,16 +263,30 @@ def recipe_rows(evals: Evaluations, runs: Path, recipe: str, learners: Path) -> 
     base = recipe.split("-")[1]
     learner = config.init or str(learners / f"{base}-medium")
     row = {"recipe": recipe, "medium": evals.score(MEDIUM_RUNS[base], robot, task),
-           "pretrained": evals.score(learner, robot, task), "variants": {}}
-    for variant in loaded.configs:
+           "pretrained": evals.score(learner, robot, task), "variants": {}, "starts": {}}
+    for variant, variant_config in loaded.configs.items():
         scores = [evals.score(p, robot, task) for p in seeds_of(runs, recipe, variant)]
         if scores:
             row["variants"][variant] = [s for s in scores if s is not None]
+            if own_start(variant_config.init, learner):
+                row["starts"][variant] = evals.score(variant_config.init, robot, task)
     return row
 
 
-def bar(row: dict) -> float | None:
-    known = [v for v in (row["medium"], row["pretrained"]) if v is not None]
+def own_start(init: str, learner: str) -> bool:
+    """Whether a variant starts from a learner of its own (other settings), whose zero-shot
+    joins its bar; a learner made from the data's policy scores as the `medium` policy."""
+    if not init or init == learner:
+        return False
+    config = json.loads((Path(init) / "config.json").read_text())
+    return config.get("algorithm") != "sac"  # "sac": made --from-run, the policy itself
+
+
+def bar(row: dict, variant: str | None = None) -> float | None:
+    """The zero-shot a variant's final policy is held to: the best of the `medium` policy,
+    the recipe's learner and the variant's own start."""
+    known = [v for v in (row["medium"], row["pretrained"], row["starts"].get(variant))
+             if v is not None]
     return max(known) if known else None
 
 
@@ -278,16 +294,17 @@ def g2_lines(rows: list[dict]) -> list[str]:
     lines = ["| recipe | medium zero-shot | pretrained zero-shot | variant | final (50 ep.) | "
              "lowest seed | G2 |", "|---|---:|---:|---|---:|---:|---|"]
     for row in rows:
-        best = bar(row)
         for variant, scores in sorted(row["variants"].items()):
             if not scores:
                 continue
+            best = bar(row, variant)
             if best is None or variant.startswith(("target", "source")):
                 verdict = "—"
             else:
                 ok = np.mean(scores) >= best - 1 and min(scores) >= best - 5
                 verdict = "met" if ok else "missed"
-            lines.append(f"| {row['recipe']} | {_f(row['medium'])} | {_f(row['pretrained'])} | "
+            start = row["starts"].get(variant, row["pretrained"])
+            lines.append(f"| {row['recipe']} | {_f(row['medium'])} | {_f(start)} | "
                          f"{variant} | {shown(scores)} | {min(scores):.1f} | {verdict} |")
     return lines
 
@@ -295,13 +312,13 @@ def g2_lines(rows: list[dict]) -> list[str]:
 def g3_g4_lines(rows: list[dict]) -> list[str]:
     lines, above, gains = [], 0, 0
     for row in rows:
-        best = bar(row)
         high = {v: s for v, s in row["variants"].items()
                 if v.startswith("high_r") and s and not v.endswith("scratch")}
-        if not high or best is None:
+        if not high or bar(row) is None:
             continue
-        top_variant, top = max(((v, float(np.mean(s))) for v, s in high.items()),
-                               key=lambda t: t[1])
+        # the variant furthest above its own bar (a start of its own raises the bar)
+        top_variant, top, best = max(((v, float(np.mean(s)), bar(row, v))
+                                      for v, s in high.items()), key=lambda t: t[1] - t[2])
         above += top >= best + 10
         line = (f"- {row['recipe']}: best at 10k {top_variant} {top:.1f} against max zero-shot "
                 f"{best:.1f} ({top - best:+.1f})")
@@ -331,8 +348,10 @@ LINES = {"no_dyn": ("none", "tab:gray"), "algo": ("Δr_dyn", "tab:blue"),
          "both": ("both", "tab:red")}
 START_LABELS = {"": "from the learner", "_policy": "from the data's policy",
                 "_avg": "from the learner, averaged actor",
-                "_policy_avg": "from the data's policy, averaged actor"}
-START_STYLES = {"": "-", "_policy": "--", "_avg": ":", "_policy_avg": "-."}
+                "_policy_avg": "from the data's policy, averaged actor",
+                "_ln": "from the LayerNorm learner"}
+START_STYLES = {"": "-", "_policy": "--", "_avg": ":", "_policy_avg": "-.",
+                "_ln": (0, (5, 1, 1, 1, 1, 1))}
 
 
 def plot_rows(rows: list[dict], out_png: Path) -> Path:
@@ -379,7 +398,9 @@ def _plot_row(ax, row: dict) -> None:
     ax.set_xticks([0, 1000, 10000], ["0", "1k", "10k"])
     for middle, (label, colour) in LINES.items():
         for start, style in START_STYLES.items():
-            zero_shot = row["medium" if "_policy" in start else "pretrained"]
+            names = [f"{prefix}_{middle}{start}" for prefix in BUDGETS]
+            own = [row["starts"][n] for n in names if n in row["starts"]]
+            zero_shot = own[0] if own else row["medium" if "_policy" in start else "pretrained"]
             if zero_shot is None:
                 continue
             xs, means, stds = [0], [zero_shot], [0.0]
@@ -408,6 +429,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument("--learners-dir", type=Path, default=Path("learners"))
+    parser.add_argument("--learner-kind", default="",
+                        help="G1 from learners/<robot>-medium-KIND[-s<k>] (e.g. ln: "
+                             "pretrained with --critic-layer-norm)")
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--cache", type=Path, default=Path("runs/eval50.json"))
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS[:2]), choices=ROBOTS)
@@ -430,7 +454,7 @@ def main() -> None:
         print("Transfers outside the recipes:")
         print("\n".join(group_lines(evals, args.groups)) + "\n")
     print("G1, the learner on its own source world:")
-    print("\n".join(g1(evals, args.robots, args.learners_dir)))
+    print("\n".join(g1(evals, args.robots, args.learners_dir, args.learner_kind)))
     recipes = args.recipes or [f"odrl-{r}-{k}" for r in args.robots if r != "walker2d"
                                for k in KINDS]
     rows = [recipe_rows(evals, args.runs_dir, r, args.learners_dir) for r in recipes]

@@ -484,3 +484,52 @@ def test_a_runs_margin_decides_between_its_start_and_its_final_policy(
         kept_start[margin] = (summary["selection"]["chosen"], torch.equal(head,
                                                                           start["actor.head.weight"]))
     assert kept_start == {0.0: ("initial", True), 1.0: ("final", False)}
+
+
+def test_layer_norm_normalises_each_hidden_layer_of_the_critics():
+    """With LayerNorm a hidden layer's scale does not reach the output: multiplying the first
+    layer's weights and bias by 3 leaves Q unchanged, where the plain MLP's Q moves."""
+    from rc_offline.agents.sac import EnsembleMLP
+
+    torch.manual_seed(0)
+    x = torch.randn(8, 5)
+    for layer_norm, unchanged in ((True, True), (False, False)):
+        net = EnsembleMLP(5, (16, 16), 1, members=2, layer_norm=layer_norm)
+        for k in range(2):
+            net.init_linear(k)
+        before = net(x)
+        with torch.no_grad():
+            net.weights[0].mul_(3.0)
+            net.biases[0].mul_(3.0)
+        assert torch.allclose(net(x), before, atol=1e-5) is unchanged
+
+
+def test_a_learner_with_layer_norm_critics_keeps_them_in_its_transfers(tmp_path, capsys):
+    """``pretrain --critic-layer-norm`` records the switch in config.json and the model card;
+    the learner loads with LayerNorm critics, and a transfer from it keeps them whatever the
+    transfer's own setting."""
+    from conftest import random_transitions
+
+    from rc_offline.cli import main
+    from rc_offline.data.lerobot_io import write_dataset
+    from rc_offline.transfer.rundir import load_policy
+
+    data = write_dataset(random_transitions(4, seed=2), tmp_path / "arm1-euclid-random")
+    out = tmp_path / "ln"
+    assert main(["pretrain", "--source", str(data), "--out", str(out), "--updates", "20",
+                 "--batch-size", "32", "--eval-every", "20", "--eval-episodes", "1",
+                 "--score-episodes", "1", "--checkpoint-every", "20", "--critic-layer-norm",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    config = json.loads((out / "config.json").read_text())
+    assert config["learner"]["config"]["critic_layer_norm"] is True
+    assert config["pretrain"]["critic_layer_norm"] is True
+    assert "with LayerNorm" in (out / "README.md").read_text()
+    agent = load_agent(read_learner(out))
+    assert agent.critic.net.layer_norm and agent.critic_target.net.layer_norm
+    assert not agent.actor.net.layer_norm
+    transfer = TransferConfig(source=[str(data)], robot="arm1", task="euclid", init=str(out),
+                              **TINY_TRANSFER)
+    assert not transfer.critic_layer_norm
+    path, _ = run_transfer(transfer, 0, tmp_path / "run", progress=False, video=False)
+    assert load_policy(path).critic.net.layer_norm

@@ -86,6 +86,15 @@ def test_a_recipe_pretrains_each_source_once_and_every_variant_starts_from_it(tm
     elsewhere = write_dataset(random_transitions(2, seed=7), tmp_path / "elsewhere")
     spec = LearnerSpec(str(elsewhere), str(learner), tuple(sorted(RECIPE["pretrain"].items())))
     assert "another dataset" in learner_mismatch(spec)
+    # a learner written before LayerNorm critics existed was made without them
+    own = str(tmp_path / "datasets" / "arm1-random")
+    config_file = learner / "config.json"
+    written = json.loads(config_file.read_text())
+    del written["pretrain"]["critic_layer_norm"]
+    config_file.write_text(json.dumps(written))
+    assert learner_mismatch(LearnerSpec(own, str(learner), spec.settings)) is None
+    with_norm = tuple(sorted({**RECIPE["pretrain"], "critic_layer_norm": True}.items()))
+    assert "critic_layer_norm" in learner_mismatch(LearnerSpec(own, str(learner), with_norm))
 
 
 def test_a_recipe_refuses_pretrained_without_one_source_and_unknown_settings(tmp_path):

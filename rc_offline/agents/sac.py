@@ -87,6 +87,10 @@ class SACConfig:
                                 "updates (avg <- (1-rate) avg + rate actor; the average "
                                 "starts at the loaded actor); 0 keeps no average",
                                 0.0, min=0.0, max=1.0)
+    critic_layer_norm: bool = spec("normalise each hidden layer of the critics (LayerNorm "
+                                   "without learned scale, as in RLPD and ReBRAC), which "
+                                   "keeps their features on one scale wherever the actions "
+                                   "come from", False)
     grad_clip_norm: float | None = spec("clip actor and critic gradient norms to this value; "
                                         "None disables clipping", None, min=0.0,
                                         strict_min=True)
@@ -131,11 +135,15 @@ class EnsembleMLP(nn.Module):
     Each layer is one ``baddbmm`` for all members. x is (B, in) (every member sees it) or
     (members, B, in). Weights are stored (members, in, out), so their gradients come out of
     ``baddbmm``'s backward contiguous (no copy before the fused optimiser step).
+    ``layer_norm`` normalises each hidden layer before its ReLU (no learned scale or shift,
+    so the parameters and checkpoints are those of the plain MLP).
     """
 
-    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, members: int):
+    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, members: int,
+                 layer_norm: bool = False):
         super().__init__()
         self.members = members
+        self.layer_norm = layer_norm
         self.sizes = [in_dim, *hidden, out_dim]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -155,6 +163,8 @@ class EnsembleMLP(nn.Module):
         for i, (w, b) in enumerate(zip(ws, bs, strict=True)):
             h = torch.baddbmm(b, h, w)
             if i < n - 1:
+                if self.layer_norm:
+                    h = F.layer_norm(h, h.shape[-1:])
                 h = h.relu_()  # in place: one activation buffer less
         return h
 
@@ -256,11 +266,13 @@ class TwinCritic(nn.Module):
     """Q1 and Q2 of each of K seeds in one stacked network: (obs, action) (K, B, .) ->
     (K, 2, B). Member 2k + j is head j of seed k, so a seed's two heads are contiguous."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], seeds: int = 1):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], seeds: int = 1,
+                 layer_norm: bool = False):
         super().__init__()
         self.seeds = seeds
         self.scaler = ObservationScaler(obs_dim, seeds)
-        self.net = EnsembleMLP(obs_dim + act_dim, hidden, 1, members=2 * seeds)
+        self.net = EnsembleMLP(obs_dim + act_dim, hidden, 1, members=2 * seeds,
+                               layer_norm=layer_norm)
 
     def forward(self, obs: Tensor, action: Tensor, params: list[Tensor] | None = None) -> Tensor:
         """(K, B, .) inputs -> (K, 2, B); a single seed's (B, .) inputs -> (2, B)."""
@@ -397,8 +409,9 @@ class SAC:
         self.device = torch.device(device)
         hidden = tuple(cfg.hidden_sizes)
         self.actor = TanhGaussianActor(obs_dim, act_dim, hidden, seeds).to(self.device)
-        self.critic = TwinCritic(obs_dim, act_dim, hidden, seeds).to(self.device)
-        self.critic_target = TwinCritic(obs_dim, act_dim, hidden, seeds).to(self.device)
+        norm = cfg.critic_layer_norm
+        self.critic = TwinCritic(obs_dim, act_dim, hidden, seeds, norm).to(self.device)
+        self.critic_target = TwinCritic(obs_dim, act_dim, hidden, seeds, norm).to(self.device)
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.full((seeds,), math.log(cfg.init_alpha), device=self.device,
                                     requires_grad=cfg.learn_alpha)

@@ -219,6 +219,8 @@ _PRETRAIN_HELP = {
     "bc_weight": "weight of the TD3+BC-style term towards the data's actions",
     "batch_size": "transitions per update",
     "init_alpha": "SAC's initial entropy coefficient",
+    "critic_layer_norm": "LayerNorm on the critics' hidden layers (transfers from the "
+                         "learner keep it)",
     "eval_every": "updates between evaluations on the dataset's world (10 episodes each)",
     "eval_episodes": "episodes per evaluation during training",
     "score_episodes": "episodes of the final score in the model card (the evaluation set "
@@ -247,7 +249,11 @@ def add_pretrain_command(sub: argparse._SubParsersAction) -> None:
     defaults = PretrainSpec()
     for f in dataclasses.fields(PretrainSpec):
         default = getattr(defaults, f.name)
-        p.add_argument("--" + f.name.replace("_", "-"), type=type(default), default=default,
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(default, bool):  # a switch: type=bool would read "False" as True
+            p.add_argument(flag, action="store_true", help=_PRETRAIN_HELP[f.name])
+            continue
+        p.add_argument(flag, type=type(default), default=default,
                        help=f"{_PRETRAIN_HELP[f.name]} (default {default!r})")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing learner")

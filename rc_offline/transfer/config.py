@@ -220,6 +220,9 @@ class TransferConfig:
                                 "against the start (0 = the last actor, whose score swings "
                                 "between updates with the critics' errors)", 0.0,
                                 min=0.0, max=1.0)
+    critic_layer_norm: bool = spec("LayerNorm on the critics' hidden layers (no learned "
+                                   "scale); a run from --init takes its learner's own "
+                                   "architecture instead", False)
     obs_normalization: bool = spec("standardise observations inside actor and critics with "
                                    "the mean and std of the source samples trained on (TD3+BC "
                                    "does the same); the target baseline, with no source, "
@@ -305,7 +308,8 @@ FLAG_GROUPS: dict[str, tuple[str, ...]] = {
                      "inverse_max_disagreement"),
     "learner": ("algorithm", "baseline", "init", "updates", "batch_size", "bc_weight",
                 "init_alpha", "reward_scale", "obs_normalization", "actor_rows",
-                "bc_feasibility", "awbc_beta", "actor_average", "beta", "r_co", "mix_alpha"),
+                "bc_feasibility", "awbc_beta", "actor_average", "critic_layer_norm", "beta",
+                "r_co", "mix_alpha"),
     "evaluation and output": ("eval_every", "eval_episodes", "stop_score", "checkpoint_every"),
     "execution": ("device", "threads"),
 }

@@ -201,7 +201,8 @@ class CoTrainRun(Run):
         self.robot, self.task, self.agent, self.target = one.robot, one.task, one.agent, one.target
         self.n_prior = 0 if prior is None else len(prior)
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
-                               init_alpha=config.init_alpha)
+                               init_alpha=config.init_alpha,
+                               critic_layer_norm=config.critic_layer_norm)
         self.source_agent = new_learner(self.ctx, one.layout, sac_config, one.observation_stats)
         self.agent.load_state_dict(self.source_agent.state_dict())  # pi_target = pi_source
         if one.classifiers is not None:  # theta_st and theta_ts: Algorithm 1 steps both

@@ -189,7 +189,8 @@ class MultiTransferRun(Run):
         self.target = TargetWorld(self.robot, self.task, config.budget, seed)
         self.target_buffer = TargetBuffer(max(config.budget, 1), self.layout, self.device)
         sac_config = SACConfig(batch_size=config.batch_size, bc_weight=config.bc_weight,
-                               init_alpha=config.init_alpha)
+                               init_alpha=config.init_alpha,
+                               critic_layer_norm=config.critic_layer_norm)
         relabels = (active_compensation(config, d11).task and config.goal_relabel
                     and relabels_goals(self.task))
         stats = observation_stats(self.ctx, d11, self.task if relabels else None)

@@ -49,6 +49,7 @@ class PretrainSpec:
     bc_weight: float = PRETRAIN_BC_WEIGHT
     batch_size: int = 256
     init_alpha: float = 0.1
+    critic_layer_norm: bool = False
     eval_every: int = 10_000
     eval_episodes: int = 10
     score_episodes: int = SCORE_EPISODES
@@ -61,7 +62,9 @@ class PretrainSpec:
 
 
 # what a learner made --from-run does not depend on: the settings of an offline training
-TRAINING_SETTINGS = ("updates", "bc_weight", "batch_size", "init_alpha")
+TRAINING_SETTINGS = ("updates", "bc_weight", "batch_size", "init_alpha", "critic_layer_norm")
+# training settings newer than some learners on disk: the value those learners were made with
+SETTINGS_BEFORE_RECORDED = {"critic_layer_norm": False}
 
 
 def training_dir(out: Path) -> Path:
@@ -112,8 +115,8 @@ def pretrain_config(source: str, spec: PretrainSpec):
     return TransferConfig(
         baseline="source", source=[source], robot=robot, task=task, budget=0,
         updates=spec.updates, batch_size=spec.batch_size, bc_weight=spec.bc_weight,
-        init_alpha=spec.init_alpha, start_updates=0, eval_every=min(spec.eval_every,
-                                                                    spec.updates),
+        init_alpha=spec.init_alpha, critic_layer_norm=spec.critic_layer_norm, start_updates=0,
+        eval_every=min(spec.eval_every, spec.updates),
         eval_episodes=spec.eval_episodes, checkpoint_every=spec.checkpoint_every,
         threads=spec.threads, device=spec.device, source_robot=spec.source_robot,
         source_task=spec.source_task)
@@ -269,6 +272,8 @@ def model_card(out: Path, config: dict) -> str:
     score = config["scores"][world]
     shown = "no reference" if score["score"] is None else f"{score['score']:.1f}"
     hidden = "x".join(str(h) for h in config["learner"]["config"]["hidden_sizes"])
+    if config["learner"]["config"].get("critic_layer_norm"):
+        hidden += " with LayerNorm"
     command = config.get("command") or f"rc-offline pretrain --source {dataset['source']}"
     data = (f"the dataset `{dataset['source']}` ({dataset['frames']} frames, "
             f"{dataset['episodes']} episodes; fingerprint `{dataset['fingerprint'][:16]}`)")

@@ -357,8 +357,11 @@ class TransferRun(Run):
                                    and cfg.relabel_fraction >= 1.0 and cfg.awbc_beta == 0.0):
             bc_weight = 0.0
         awbc = (relabels and cfg.relabel_mode == "goal") or self.source_actions_for_other_task
-        shape = {} if self.init is None else {
-            "hidden_sizes": tuple(self.init.hparams["config"]["hidden_sizes"])}
+        # from --init, the networks are shaped as the learner's (older ones had no LayerNorm)
+        shape = {"critic_layer_norm": cfg.critic_layer_norm} if self.init is None else {
+            "hidden_sizes": tuple(self.init.hparams["config"]["hidden_sizes"]),
+            "critic_layer_norm": bool(self.init.hparams["config"].get("critic_layer_norm",
+                                                                      False))}
         return SACConfig(batch_size=cfg.batch_size, bc_weight=bc_weight,
                          awbc_beta=cfg.awbc_beta if awbc else 0.0, init_alpha=cfg.init_alpha,
                          actor_average=cfg.actor_average, **shape)
