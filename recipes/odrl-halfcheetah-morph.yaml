@@ -25,8 +25,9 @@ config:
   bc_weight: 0.4         # the pretrained learner's own balance of BC and Q (TD3+BC's)
   select_margin: 1.0     # do no harm: the start is kept only where it beats the final policy by more than one standard error of their paired selection episodes (docs/METHOD.md)
 pretrain: {}             # rc-offline pretrain's defaults (docs/RESULTS.md 'Pretrained learners')
-start_learners:          # a second start per source dataset, made once (learners/<dataset>-policy)
+start_learners:          # more starts per source dataset, made once (learners/<dataset>-<name>)
   policy: {from_run: runs/sources/halfcheetah-v5-utd0.25}  # the SAC policy that wrote the data, no offline update
+  ln: {critic_layer_norm: true}  # the learner with LayerNorm critics (18.0 zero-shot here, docs/RESULTS.md 'Pretrained learners')
 seeds: 3
 variants:
   low_r_algo: {budget: low_r, select_steps: 250}  # Delta r_dyn (classifiers)
@@ -48,6 +49,8 @@ variants:
   high_r_no_dyn_policy: {budget: high_r, init: policy, dynamics_compensation: false, select_steps: 2000}  # no compensation, from the same start
   high_r_no_dyn_policy_avg: {budget: high_r, init: policy, dynamics_compensation: false, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
   high_r_inverse_policy: {budget: high_r, init: policy, compensation: inverse, select_steps: 2000}  # the inverse mode from the same start
+  high_r_no_dyn_ln: {budget: high_r, init: ln, dynamics_compensation: false, select_steps: 2000}  # no compensation, from the learner with LayerNorm critics
+  high_r_inverse_ln: {budget: high_r, init: ln, compensation: inverse, select_steps: 2000}  # the inverse mode from the same start
   high_r_model: {budget: high_r, compensation: model, select_steps: 2000}  # a target dynamics model's rollouts instead of Delta r_dyn
   high_r_inverse: {budget: high_r, compensation: inverse, select_steps: 2000}  # source actions relabelled by an inverse dynamics model of the target steps
   high_r_inverse_avg: {budget: high_r, compensation: inverse, select_steps: 2000, actor_average: 0.001}  # the same, ending with the actor averaged over its updates (a window of about 1000)
