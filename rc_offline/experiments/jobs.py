@@ -370,7 +370,7 @@ def learner_mismatch(spec: LearnerSpec) -> str | None:
     """Why the learner folder on disk is not the one ``spec`` pretrains (another dataset,
     by fingerprint, or other settings); None if it is."""
     from rc_offline.learners.folder import dataset_fingerprint, read_learner
-    from rc_offline.transfer.pretrain import SETTINGS_BEFORE_RECORDED, TRAINING_SETTINGS
+    from rc_offline.transfer.pretrain import TRAINING_SETTINGS
 
     info = read_learner(spec.path)
     if info.config["dataset"]["fingerprint"] != dataset_fingerprint(Path(spec.source)):
@@ -378,8 +378,8 @@ def learner_mismatch(spec: LearnerSpec) -> str | None:
     stored, wanted = info.config.get("pretrain", {}), dataclasses.asdict(spec.pretrain_spec())
     if spec.from_run:
         return _run_learner_mismatch(info, spec.from_run)
-    wrong = [k for k in TRAINING_SETTINGS
-             if stored.get(k, SETTINGS_BEFORE_RECORDED.get(k)) != wanted[k]]
+    # a learner older than a setting stores none: LEGACY_DEFAULTS reads it as the old value
+    wrong = [k for k in TRAINING_SETTINGS if not _same_setting(k, stored.get(k), wanted[k])]
     wrong += ["from_run"] * bool(stored.get("from_run"))
     return f"its settings differ ({', '.join(wrong)})" if wrong else None
 

@@ -63,8 +63,6 @@ class PretrainSpec:
 
 # what a learner made --from-run does not depend on: the settings of an offline training
 TRAINING_SETTINGS = ("updates", "bc_weight", "batch_size", "init_alpha", "critic_layer_norm")
-# training settings newer than some learners on disk: the value those learners were made with
-SETTINGS_BEFORE_RECORDED = {"critic_layer_norm": False}
 
 
 def training_dir(out: Path) -> Path:
